@@ -124,7 +124,7 @@ def export_checkpoint(src, dst, calibration: dict | None = None) -> int:
 
 
 def main(argv=None) -> int:
-    """``python -m flownet.checkpoint export SRC DST [--cov-scale S --calibration-split val]``."""
+    """``python -m flownet.checkpoint export SRC DST [--metrics-json EVAL_JSON]``."""
     import argparse
     import json
 

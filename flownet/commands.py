@@ -15,7 +15,8 @@ def add_train_args(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--data",
         required=True,
-        help="data set folder from 'satfuse simulate --dataset', or 'synthetic[:TOWNS]'",
+        help="data set folder from 'satfuse simulate --dataset' (several, comma-separated: "
+        "train on the union of their train splits, validate on the first), or 'synthetic[:TOWNS]'",
     )
     p.add_argument("--out", required=True, help="run folder (checkpoint.pt, log.csv)")
     p.add_argument(
@@ -68,6 +69,15 @@ def add_eval_args(p: argparse.ArgumentParser) -> None:
         "--calibrate-on", default="val", help="split to fit the covariance scale on ('' = none)"
     )
     p.add_argument("--calibration-frames", type=int, default=256)
+    p.add_argument(
+        "--inference-ablation",
+        action="append",
+        default=[],
+        choices=["no-confidence", "zero-flow-init"],
+        help="switch a part of the trained network off at inference (repeatable): Procrustes "
+        "weights = visibility only, or the GRU started at zero flow (not the paper's retrained "
+        "ablations; cheap ones that say what each part is worth to these weights)",
+    )
     p.add_argument("--viz", type=int, default=0, help="write N figures like the paper's Fig. 5")
     p.add_argument("--out", default=None, help="folder for metrics.json, per-frame CSV and figures")
     p.add_argument("--threads", type=int, default=None)

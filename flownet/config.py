@@ -71,6 +71,7 @@ class TrainConfig(StrictModel):
 
     batch_size: int = Field(gt=0)
     lr: float = Field(gt=0.0)  # paper: 2e-5
+    lr_final: float | None = Field(default=None, gt=0.0)  # cosine decay to this (None: constant)
     beta1: float = 0.9
     beta2: float = 0.999
     weight_decay: float = Field(default=0.0, ge=0.0)
@@ -91,6 +92,10 @@ class TrainConfig(StrictModel):
     use_position_loss: bool = True
     use_confidence_loss: bool = True
     grad_clip: float = Field(default=1.0, gt=0.0)
+    # Augmentation (flownet/augment.py; not in the paper): share of batch items mirrored left to
+    # right, and the half-width of the brightness/contrast/channel-gain jitter (0 disables).
+    augment_mirror_prob: float = Field(default=0.0, ge=0.0, le=1.0)
+    augment_photometric: float = Field(default=0.0, ge=0.0, lt=1.0)
     # Curriculum of the prior noise: (epoch, fraction of the full +-20 m / +-10 deg range);
     # the last entry whose epoch <= current epoch applies.
     noise_curriculum: list[tuple[float, float]] = Field(default_factory=lambda: [(0.0, 1.0)])

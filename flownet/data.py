@@ -20,8 +20,49 @@ SYNTHETIC_FRAMES = {"train": 1_000_000, "val": 256, "test1": 512, "test2": 512}
 KEYS_FLOAT = ("ground", "K", "camera_height_m", "satellite", "m_per_px", "T_prior_cam")
 
 
+class ConcatSplits:
+    """The train splits of several data sets as one (indices run through them in order)."""
+
+    def __init__(self, parts: list):
+        self.parts = parts
+        self.offsets = np.cumsum([0] + [len(p) for p in parts])
+
+    def __len__(self) -> int:
+        return int(self.offsets[-1])
+
+    def __getitem__(self, index: int) -> dict:
+        if not 0 <= index < len(self):
+            raise IndexError(index)
+        k = int(np.searchsorted(self.offsets, index, side="right")) - 1
+        item = self.parts[k][index - int(self.offsets[k])]
+        item["index"] = int(index)
+        return item
+
+    def set_epoch(self, epoch: int) -> None:
+        for p in self.parts:
+            p.set_epoch(epoch)
+
+    def set_noise_scale(self, scale: float) -> None:
+        for p in self.parts:
+            p.set_noise_scale(scale)
+
+
 def open_split(data: str, split: str, cfg: ModelConfig, noise_scale: float = 1.0, seed: int = 0):
-    """A map-style data set of dict items for one split."""
+    """A map-style data set of dict items for one split.
+
+    ``data`` may list several data-set folders separated by commas: the train split is their
+    union; val and the test splits come from the first folder only (so that extra training
+    towns never leak into, or dilute, the evaluation).
+    """
+    if "," in data:
+        dirs = [d for d in data.split(",") if d]
+        if split != "train":
+            return open_split(dirs[0], split, cfg, noise_scale, seed)
+        # Another seed per folder: item i of each would otherwise share its prior noise.
+        parts = [
+            open_split(d, split, cfg, noise_scale, seed + 7919 * k) for k, d in enumerate(dirs)
+        ]
+        return ConcatSplits(parts)
     if data.startswith("synthetic"):
         from .synthetic import SyntheticPairs, SyntheticSpec
 
@@ -54,7 +95,7 @@ def open_split(data: str, split: str, cfg: ModelConfig, noise_scale: float = 1.0
         m_per_px=cfg.m_per_px,
         seed=seed,
         noise_scale=noise_scale,
-        mosaic_cache=16,  # every town of a split stays decoded (a miss re-reads a big PNG)
+        mosaic_cache=64,  # every town of a split stays decoded (a miss re-reads a big PNG)
     )
 
 

@@ -21,7 +21,7 @@ from sequences.io import atomic_write
 from .config import FlownetConfig
 from .data import check_batch, collate, open_split
 from .metrics import pose_errors, summary_table
-from .noise_model import coverage, fit_scale, shaped_covariance
+from .noise_model import Calibration, coverage, fit_calibration, shaped_covariance
 
 
 def frame_indices(n_total: int, limit=None, every: int = 1) -> list[int]:
@@ -82,7 +82,8 @@ def _pick(v, j):
 
 
 def evaluate(model, cfg, data, split, limit=None, batch_size=4, iters=None, calibrate_on="val",
-             calibration_frames=256, cov_scale=None, viz=0, out_dir=None, progress=True,
+             calibration_frames=256, calibration: Calibration | None = None, viz=0, out_dir=None,
+             progress=True, extra: dict | None = None,
              every: int = 1):  # fmt: skip
     """The table (+ coverage with a scale fitted on ``calibrate_on``) for one split."""
     res = predict_split(
@@ -93,23 +94,23 @@ def evaluate(model, cfg, data, split, limit=None, batch_size=4, iters=None, cali
     table = summary_table(errs)
     table["degenerate_frames"] = int((~ok).sum())
     table["seconds_per_frame"] = res["seconds_per_frame"]
-    result = {"split": split, "table": table, "every": every, "limit": limit}
-    if cov_scale is None and calibrate_on:
+    result = {"split": split, "table": table, "every": every, "limit": limit, **(extra or {})}
+    if calibration is None and calibrate_on:
         cal = predict_split(
             model, cfg, data, calibrate_on, calibration_frames, batch_size, iters, progress
         )
         v = cal["valid"].astype(bool)
-        cov_scale = fit_scale(cal["cov_shape"][v], cal["T_pred"][v], cal["T_true"][v])
+        calibration = fit_calibration(cal["cov_shape"][v], cal["T_pred"][v], cal["T_true"][v])
         result["calibration"] = {
             "split": calibrate_on,
             "frames": int(v.sum()),
-            "cov_scale": cov_scale,
+            **calibration.as_dict(),
         }
-    if cov_scale is not None:
+    if calibration is not None:
         result["coverage"] = coverage(
-            res["cov_shape"][ok] * cov_scale, res["T_pred"][ok], res["T_true"][ok]
+            calibration.apply(res["cov_shape"][ok]), res["T_pred"][ok], res["T_true"][ok]
         )
-        result["cov_scale"] = cov_scale
+        result.update(calibration.as_dict())
     result["frames"] = res
     if out_dir is not None:
         write_outputs(Path(out_dir), result, errs)
@@ -147,8 +148,15 @@ def evaluate_cli(args) -> dict:
 
     model = load_model(args.checkpoint)
     cfg = model.flownet_config
-    cov_scale = model.cov_scale if model.calibrated and not args.calibrate_on else None
+    switches = {"no-confidence": {"use_confidence": False},
+                "zero-flow-init": {"init_flow_from_correlation": False}}  # fmt: skip
+    for name in getattr(args, "inference_ablation", []) or []:
+        # The forward pass reads these flags from model.cfg at every call; weights unchanged.
+        model.cfg = model.cfg.model_copy(update=switches[name])
+        cfg = cfg.model_copy(update={"model": model.cfg})
+    calibration = model.calibration if not args.calibrate_on else None
     return evaluate(model, cfg, args.data, args.split, limit=args.limit, batch_size=args.batch_size,
                     iters=args.iters, calibrate_on=args.calibrate_on or None,
-                    calibration_frames=args.calibration_frames, cov_scale=cov_scale, viz=args.viz,
-                    out_dir=args.out, every=args.every)  # fmt: skip
+                    calibration_frames=args.calibration_frames, calibration=calibration, viz=args.viz,
+                    out_dir=args.out, every=args.every,
+                    extra={"inference_ablation": list(getattr(args, "inference_ablation", []))})  # fmt: skip

@@ -18,7 +18,7 @@ import torch
 
 from .checkpoint import build_model_from_checkpoint
 from .errors import FlownetInputError
-from .noise_model import shaped_covariance, to_world
+from .noise_model import Calibration, shaped_covariance, to_world
 from .procrustes import DegenerateWeightsError
 
 
@@ -39,13 +39,12 @@ class FramePrediction:
 
 
 def load_model(checkpoint, threads: int | None = None):
-    """Model in eval mode with ``model.cfg`` (ModelConfig) and ``model.cov_scale`` attached."""
+    """Model in eval mode with ``model.cfg`` (ModelConfig) and ``model.calibration`` attached."""
     if threads:
         torch.set_num_threads(threads)
     model, cfg, state = build_model_from_checkpoint(checkpoint)
-    calib = state.get("calibration") or {}
-    model.cov_scale = float(calib.get("cov_scale", 1.0))
-    model.calibrated = "cov_scale" in calib
+    # The noise model's calibration fitted on val (None: the raw, uncalibrated covariance).
+    model.calibration = Calibration.from_dict(state.get("calibration"))
     model.flownet_config = cfg
     return model
 
@@ -75,7 +74,9 @@ def predict(model, ground, K, camera_height_m, satellite, m_per_px, iters: int |
             f"satellite resolution {mpp[0]:.4f} m/px but the network was trained at {cfg.m_per_px}"
         )
     out = model(g, Kt, h, s, iters=iters)
-    cov = shaped_covariance(out["cov_raw"].numpy(), out["n_eff"].numpy()) * model.cov_scale
+    cov = shaped_covariance(out["cov_raw"].numpy(), out["n_eff"].numpy())
+    if model.calibration is not None:
+        cov = model.calibration.apply(cov)
     score = frame_scores(out)
     preds = []
     for i in range(g.shape[0]):

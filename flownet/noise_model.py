@@ -9,9 +9,18 @@ factor: one scale ``s`` is fitted on a validation split so that 95% of its frame
 their 95% position ellipse (``s = q95(d^2) / chi2_2(0.95)``, d^2 the position Mahalanobis
 distance under the raw covariance). Covariances are in the prior's body frame (forward,
 left, yaw); :func:`to_world` rotates them into ENU (east, north, yaw).
+
+The raw size says less than its full value: frames that lock onto the wrong street can be as
+self-consistent as the right ones. :class:`Calibration` therefore has a second parameter, a
+power ``a`` on each frame's size ``t = tr(S_pos) / 2``: ``cov = s * S * t^(a - 1)`` (``a = 1``:
+the plain scale; ``a = 0``: one size for all frames, the shape's orientation kept).
+:func:`fit_calibration` picks, on the validation split, the ``a`` whose 95%-fitted scale gives
+the smallest median position sigma: the tightest ellipses that still hold 95% of its frames.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -48,6 +57,49 @@ def fit_scale(
     if d2.size == 0:
         raise ValueError("no frames to calibrate on")
     return float(np.quantile(d2, p) / CHI2_2DOF_95)
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """``cov = scale * S * t^(power - 1)``, ``t = tr(S_pos) / 2`` of the uncalibrated ``S``."""
+
+    scale: float
+    power: float = 1.0
+
+    def apply(self, cov_shape: np.ndarray) -> np.ndarray:
+        cov = np.asarray(cov_shape, float)
+        if self.power == 1.0:
+            return cov * self.scale
+        t = np.trace(cov[..., :2, :2], axis1=-2, axis2=-1) / 2.0
+        return cov * (self.scale * t ** (self.power - 1.0))[..., None, None]
+
+    def as_dict(self) -> dict[str, float]:
+        return {"cov_scale": float(self.scale), "cov_power": float(self.power)}
+
+    @classmethod
+    def from_dict(cls, d: dict | None) -> Calibration | None:
+        """From a checkpoint's or eval JSON's ``calibration`` (None when it has none)."""
+        if not d or "cov_scale" not in d:
+            return None
+        return cls(float(d["cov_scale"]), float(d.get("cov_power", 1.0)))
+
+
+def fit_calibration(
+    cov_shape: np.ndarray,
+    T_pred: np.ndarray,
+    T_true: np.ndarray,
+    powers: np.ndarray | None = None,
+) -> Calibration:
+    """Scale and power fitted on a validation split (see the module docstring)."""
+    powers = np.linspace(0.0, 1.5, 31) if powers is None else np.asarray(powers, float)
+    best, best_sigma = None, np.inf
+    for a in powers:
+        shaped = Calibration(1.0, float(a)).apply(cov_shape)
+        c = Calibration(fit_scale(shaped, T_pred, T_true), float(a))
+        sigma = np.median(np.sqrt(np.trace(c.apply(cov_shape)[:, :2, :2], axis1=1, axis2=2) / 2))
+        if sigma < best_sigma:  # ties (none in practice) keep the smaller power
+            best, best_sigma = c, sigma
+    return best
 
 
 def coverage(cov: np.ndarray, T_pred: np.ndarray, T_true: np.ndarray) -> dict[str, float]:

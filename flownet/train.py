@@ -12,6 +12,7 @@ NCCL on GPUs): each rank takes its share of every epoch's seeded permutation.
 from __future__ import annotations
 
 import csv
+import math
 import os
 import random
 import time
@@ -23,6 +24,7 @@ import torch
 
 from sequences.io import atomic_write
 
+from .augment import augment_batch
 from .checkpoint import check_same_config, load_checkpoint, save_checkpoint
 from .config import FlownetConfig, config_hash
 from .data import check_batch, collate, open_split
@@ -43,14 +45,19 @@ def seed_everything(seed: int) -> None:
 
 
 def schedule(cfg: FlownetConfig, epoch: float) -> dict[str, float]:
-    """kappa, beta and the noise scale at a (fractional) epoch."""
+    """Learning rate, kappa, beta and the noise scale at a (fractional) epoch."""
     t = cfg.train
     late = epoch >= t.switch_epoch
     noise = 1.0
     for start, scale in t.noise_curriculum:
         if epoch >= start:
             noise = scale
+    lr = t.lr
+    if t.lr_final is not None:  # cosine from lr to lr_final over the configured epochs
+        frac = min(max(epoch / t.epochs, 0.0), 1.0)
+        lr = t.lr_final + 0.5 * (t.lr - t.lr_final) * (1.0 + math.cos(math.pi * frac))
     return {
+        "lr": lr,
         "kappa": t.kappa_final if late else t.kappa_initial,
         "beta": t.beta_final if late else t.beta_initial,
         "noise_scale": noise,
@@ -212,11 +219,17 @@ def train(
                         data, "train", cfg.model, noise_scale=current_noise, seed=tcfg.seed
                     )
                     train_ds = ds
+            for group in opt.param_groups:
+                group["lr"] = sch["lr"]
             # Items depend only on (seed, index, noise): the step fixes the batch exactly.
             batch = collate([ds[int(i)] for i in idx_epoch[pos : pos + per_rank_batch]])
             if step == 0:
                 check_batch(batch, cfg.model, data)
             pos += per_rank_batch
+            batch = augment_batch(
+                batch, tcfg.augment_mirror_prob, tcfg.augment_photometric,
+                seed=tcfg.seed * 1_000_003 + step * 97 + rank,
+            )  # fmt: skip
             ground = batch["ground"].contiguous(memory_format=torch.channels_last)
             sat = batch["satellite"].contiguous(memory_format=torch.channels_last)
             out = net(ground, batch["K"], batch["camera_height_m"], sat, iters=tcfg.train_iters)
@@ -244,7 +257,7 @@ def train(
             if rank == 0:
                 rows.append({
                     "step": step, "epoch": f"{step / steps_per_epoch:.4f}",
-                    "wall_s": f"{time.time() - t_start:.1f}", "lr": tcfg.lr,
+                    "wall_s": f"{time.time() - t_start:.1f}", "lr": f"{sch['lr']:.3g}",
                     "noise_scale": current_noise, "kappa": sch["kappa"], "beta": sch["beta"],
                     "loss": f"{float(loss):.5f}", "matching": f"{float(losses['matching']):.5f}",
                     "confidence": f"{float(losses['confidence']):.5f}",

@@ -13,7 +13,14 @@ from flownet.checkpoint import export_checkpoint, load_checkpoint, save_checkpoi
 from flownet.config import tiny_config
 from flownet.metrics import format_table, pose_errors, summary_table
 from flownet.model import DenseFlowNet
-from flownet.noise_model import CHI2_2DOF_95, coverage, fit_scale, to_world
+from flownet.noise_model import (
+    CHI2_2DOF_95,
+    Calibration,
+    coverage,
+    fit_calibration,
+    fit_scale,
+    to_world,
+)
 
 
 def test_errors_split_along_the_true_heading():
@@ -43,6 +50,31 @@ def test_noise_model_calibrates_to_95_percent():
     cov = coverage(shape[n // 2 :] * s, err[n // 2 :], np.zeros((n // 2, 3)))
     assert 93.0 < cov["position_95_coverage_pct"] < 97.0
     assert CHI2_2DOF_95 == pytest.approx(-2 * math.log(0.05))
+
+
+def test_calibration_power_finds_how_much_the_raw_size_says():
+    # True sigma = sqrt(raw size) * 2: the raw covariance overstates the spread between frames
+    # (power 0.5 in variance), so the best power is near 0.5 and beats the plain scale.
+    rng = np.random.default_rng(1)
+    n = 6000
+    t_raw = np.exp(rng.uniform(-3.0, 3.0, n))  # raw variances over 2.5 decades
+    shape = np.zeros((n, 3, 3))
+    shape[:, 0, 0] = shape[:, 1, 1] = t_raw
+    shape[:, 2, 2] = 1e-4
+    true_sigma = 2.0 * t_raw**0.25
+    err = np.concatenate([rng.normal(size=(n, 2)) * true_sigma[:, None], np.zeros((n, 1))], 1)
+    zero = np.zeros((n, 3))
+    half = slice(0, n // 2), slice(n // 2, n)
+    cal = fit_calibration(shape[half[0]], err[half[0]], zero[half[0]])
+    assert cal.power == pytest.approx(0.5, abs=0.1)
+    held = coverage(cal.apply(shape[half[1]]), err[half[1]], zero[half[1]])
+    plain = coverage(shape[half[1]] * fit_scale(shape[half[0]], err[half[0]], zero[half[0]]),
+                     err[half[1]], zero[half[1]])  # fmt: skip
+    assert 93.0 < held["position_95_coverage_pct"] < 97.0
+    assert held["median_sigma_pos_m"] < 0.9 * plain["median_sigma_pos_m"]
+    assert Calibration.from_dict(cal.as_dict()) == cal
+    assert Calibration.from_dict({"cov_scale": 3.0}) == Calibration(3.0, 1.0)
+    assert Calibration.from_dict({}) is None
 
 
 def test_covariance_to_world_rotates_the_position_block():
@@ -119,4 +151,13 @@ def test_eval_command_writes_the_table(tmp_path):
     assert m["table"]["frames"] == 6 and "location_median_m" in m["table"]  # frames 0, 100, .., 500
     assert "position_95_coverage_pct" in m["coverage"]
     assert (out / "fig5_test2_000.png").stat().st_size > 1000
+    assert m["inference_ablation"] == []
+    rc = main(["eval", "--checkpoint", str(tmp_path / "ck.pt"), "--data", "synthetic:1",
+               "--split", "test2", "--every", "100", "--calibrate-on", "",
+               "--inference-ablation", "no-confidence", "--inference-ablation", "zero-flow-init",
+               "--out", str(tmp_path / "abl")])  # fmt: skip
+    assert rc == 0
+    a = json.loads((tmp_path / "abl" / "metrics_test2.json").read_text())
+    assert a["inference_ablation"] == ["no-confidence", "zero-flow-init"]
+    assert a["table"]["location_median_m"] != m["table"]["location_median_m"]
     assert main(["eval", "--checkpoint", str(tmp_path / "missing.pt"), "--data", "synthetic"]) == 2

@@ -22,6 +22,16 @@ def test_schedule_switches_kappa_beta_and_noise():
     early, late = schedule(cfg, 0.5), schedule(cfg, 3.0)
     assert (early["kappa"], early["beta"], early["noise_scale"]) == (200.0, 1.0, 0.25)
     assert (late["kappa"], late["beta"], late["noise_scale"]) == (20.0, 10.0, 1.0)
+    assert early["lr"] == late["lr"] == cfg.train.lr  # constant unless lr_final is set
+
+
+def test_cosine_learning_rate_runs_from_lr_to_lr_final():
+    cfg = tiny_config()
+    t = cfg.train.model_copy(update={"lr": 1e-3, "lr_final": 1e-5, "epochs": 10})
+    cfg = cfg.model_copy(update={"train": t})
+    lrs = [schedule(cfg, e)["lr"] for e in (0.0, 5.0, 10.0, 12.0)]
+    assert lrs[0] == 1e-3 and abs(lrs[1] - (1e-3 + 1e-5) / 2) < 1e-12
+    assert lrs[2] == lrs[3] == 1e-5
 
 
 def test_resume_continues_and_refuses_another_config(tmp_path):

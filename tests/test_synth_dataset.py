@@ -200,3 +200,26 @@ def test_refusals(tmp_path, ds_root):
     before = (ds_root / "test2.txt").read_bytes()
     write_dataset(ds_root, CFG, seed=3, show_progress=False)
     assert (ds_root / "test2.txt").read_bytes() == before
+
+
+def test_several_data_sets_train_together_and_evaluate_on_the_first(ds_root):
+    from flownet.config import tiny_config
+    from flownet.data import open_split
+
+    cfg = tiny_config().model
+    one = open_split(str(ds_root), "train", cfg)
+    both = open_split(f"{ds_root},{ds_root}", "train", cfg)
+    assert len(both) == 2 * len(one) == 12
+    a, b = both[1], both[len(one) + 1]
+    assert torch_equal(a["ground"], b["ground"])  # the same frame from both folders ...
+    assert not torch_equal(a["T_prior_cam"], b["T_prior_cam"])  # ... with its own prior noise
+    assert b["index"] == len(one) + 1
+    both.set_epoch(3)
+    assert all(p.epoch == 3 for p in both.parts)
+    assert len(open_split(f"{ds_root},{ds_root}", "val", cfg)) == len(
+        open_split(str(ds_root), "val", cfg)
+    )
+
+
+def torch_equal(x, y) -> bool:
+    return bool((x == y).all())

@@ -19,14 +19,15 @@ model:
 train:
   batch_size: 8
   lr: 4.0e-4
+  lr_final: 2.0e-5
   beta1: 0.9
   beta2: 0.999
   weight_decay: 1.0e-4
-  epochs: 25
+  epochs: 30
   epoch_size: 1280
   train_iters: 3
   gamma: 0.8
-  switch_epoch: 15
+  switch_epoch: 18
   kappa_initial: 200.0
   kappa_final: 20.0
   alpha: 100.0
@@ -35,9 +36,11 @@ train:
   yaw_loss_per_deg: 1.0
   corr_ce_weight: 10.0
   grad_clip: 1.0
+  augment_mirror_prob: 0.5
+  augment_photometric: 0.2
   noise_curriculum: [[0, 1.0]]
   seed: 0
   num_workers: 0
   checkpoint_every_steps: 50
   val_every_epochs: 2
-  val_samples: 64
+  val_samples: 96

@@ -54,6 +54,38 @@ def bench_isam2(m: Measurements, cfg: FusionConfig) -> dict:
             "replay_s": round(wall, 3)}  # fmt: skip
 
 
+def bench_isam2_variants(m: Measurements, cfg: FusionConfig, variants: dict | None = None) -> dict:
+    """``bench_isam2`` for iSAM2 settings side by side in one run (so that a loaded machine
+    slows every variant alike), with each variant's filtering answers against the first's
+    (median and max position difference, m). ``variants`` maps a name to
+    ``isam2`` config overrides; default: the preset against the full relinearization check."""
+    from .tracker import replay
+
+    variants = variants or {
+        "preset": {},
+        "full_relinearization_check": {"partial_relinearization_check": False},
+    }
+    out: dict = {}
+    ref = None
+    for name, upd in variants.items():
+        c = cfg.model_copy(update={"isam2": cfg.isam2.model_copy(update=upd)})
+        tr = replay(m, c, covariance=False)
+        row = {
+            "step_ms": {q: round(float(np.percentile(tr.step_ms, p)), 4)
+                        for q, p in (("p50", 50), ("p99", 99))},
+            "step_cpu_ms": {q: round(float(np.percentile(tr.step_cpu_ms, p)), 4)
+                            for q, p in (("p50", 50), ("p99", 99))},
+        }  # fmt: skip
+        if ref is None:
+            ref = tr.filter_poses
+        else:
+            d = np.hypot(*(tr.filter_poses[:, :2] - ref[:, :2]).T)
+            row["filter_diff_m"] = {"median": round(float(np.median(d)), 4),
+                                    "max": round(float(d.max()), 4)}  # fmt: skip
+        out[name] = row
+    return out
+
+
 def bench_ekf(m: Measurements, cfg: FusionConfig) -> dict:
     from .baselines import run_ekf
 

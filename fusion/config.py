@@ -154,6 +154,12 @@ class CrossviewGateConfig(StrictModel):
 class Isam2Config(StrictModel):
     relinearize_threshold: float = Field(0.05, gt=0.0)
     relinearize_skip: int = Field(1, ge=1)
+    #: gtsam's ``enablePartialRelinearizationCheck``: look for variables to relinearize only
+    #: in the part of the Bayes tree the update touches, instead of scanning every variable
+    #: of the drive at every update. The scan was most of the median update time (drive
+    #: 0027, kitti_vo, one loaded run: p50 0.9 -> 0.17 ms, p99 5.5 -> 4.0 ms thread CPU;
+    #: answers within 1 cm of the full check; fusion/benchmarks.py bench_isam2_variants).
+    partial_relinearization_check: bool = True
     fixed_lag_s: float | None = Field(None, gt=0.0)  # None: full iSAM2
     crossview_latency_frames: int = Field(0, ge=0)  # the network lags the camera this much
     crossview_gate: CrossviewGateConfig = CrossviewGateConfig()

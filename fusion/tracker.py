@@ -60,6 +60,7 @@ class Tracker:
         params = gtsam.ISAM2Params()
         params.setRelinearizeThreshold(cfg.isam2.relinearize_threshold)
         params.relinearizeSkip = cfg.isam2.relinearize_skip
+        params.enablePartialRelinearizationCheck = cfg.isam2.partial_relinearization_check
         self.fixed_lag_s = fixed_lag_s if fixed_lag_s is not None else cfg.isam2.fixed_lag_s
         if self.fixed_lag_s:
             self._smoother = gtsam.IncrementalFixedLagSmoother(float(self.fixed_lag_s), params)
@@ -85,6 +86,7 @@ class Tracker:
         self._cv_prev_t: float | None = None  # time of the previous row received
         self._remove: list[int] = []  # iSAM2 factor indices to remove at the next update
         self.last_cpu_ms = 0.0
+        self.last_result = None  # gtsam.ISAM2Result of the latest update (for benchmarks)
         self._n_solved = 0  # frames handed to iSAM2 so far
         self._cov_cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self._gate_rejects_run = 0
@@ -489,6 +491,7 @@ class Tracker:
         # CPU time of this thread (gtsam's wheel is single-threaded): the figure that does
         # not include waiting for a core on a shared machine.
         self.last_cpu_ms = 1e3 * (time.thread_time() - c0)
+        self.last_result = res
         if (
             self._cv_last is not None
             and self._cv_last["index"] is None

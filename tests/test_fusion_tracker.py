@@ -11,7 +11,7 @@ from fusion.config import FusionConfig
 from fusion.metrics import per_frame_errors
 from fusion.smoother import smooth
 from fusion.synthetic import synthetic_measurements
-from fusion.tracker import Tracker, replay
+from fusion.tracker import MeasurementFeed, Tracker, replay
 
 
 def _median(p, truth):
@@ -186,3 +186,29 @@ def test_start_up_without_gps_needs_agreeing_rows():
     assert "without a GPS fix" in lines  # the first seconds wait for GPS
     e = np.hypot(*(tr.filter_poses[:, :2] - m.truth[:, :2]).T)
     assert np.median(e[100:]) < 2.0
+
+
+def test_partial_relinearization_check_keeps_the_answers_and_does_less_work():
+    """``isam2.partial_relinearization_check`` (the default) looks for variables to
+    relinearize only where an update touches the Bayes tree: the same filtering answers as
+    the full scan, with fewer variables re-eliminated."""
+    m = synthetic_measurements(400, seed=8, cfg=FusionConfig())
+    runs = {}
+    for partial in (True, False):
+        cfg = _cfg(partial_relinearization_check=partial)
+        tr = Tracker(cfg)
+        feed_reelim = 0
+        feed = MeasurementFeed(tr, m, float(m.cv_pose[0, 2]))
+        poses = np.zeros((m.n_frames, 3))
+        cv = {int(f): k for k, f in enumerate(m.cv_frame)}
+        for i in range(m.n_frames):
+            feed.frame(i)
+            if i in cv:
+                tr.add_crossview(m.t_s[i], m.cv_pose[cv[i]], m.cv_cov[cv[i]])
+            tr.update()
+            feed_reelim += int(tr.last_result.getVariablesReeliminated())
+            poses[i] = tr.estimate(i)[0]
+        runs[partial] = (poses, feed_reelim)
+    d = np.hypot(*(runs[True][0][:, :2] - runs[False][0][:, :2]).T)
+    assert np.median(d) < 0.01 and d.max() < 0.1
+    assert runs[True][1] < 0.8 * runs[False][1]

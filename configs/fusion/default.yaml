@@ -34,4 +34,5 @@ odometry:
 isam2:
   relinearize_threshold: 0.05
   relinearize_skip: 1
+  partial_relinearization_check: true  # look for relinearization only where an update touches
   crossview_latency_frames: 0

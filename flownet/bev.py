@@ -9,6 +9,22 @@ pointing up (row decreasing). Cell (row ``v``, column ``u``) holds the ground po
 in the camera's body frame (x forward, y left). In camera axes (x right, y down, z forward)
 with the camera ``h`` metres above the ground that point is ``(-left, h, forward)`` and
 projects to pixel ``(fx X/Z + cx, fy Y/Z + cy)`` (pixel centres at integers, as K assumes).
+
+Panoramas (``camera_model="panorama"``): an equirectangular ``W x H`` image whose centre
+column ``u = (W-1)/2`` looks along the camera's heading (the body's forward axis; north for a
+north-aligned VIGOR or synthetic panorama, whose yaw is therefore ``pi/2``), with the azimuth
+increasing clockwise (to the right) by ``2 pi / W`` per column, and rows running from +90 deg
+elevation at the top edge (``v = -0.5``) to -90 deg at the bottom edge (``v = H - 0.5``), the
+horizon at ``v = (H-1)/2``; pixel centres at integers. This is the synthetic renderer's
+convention (``bearing = (u + 0.5) 2 pi / W - pi``) and VIGOR's. A ground point at (forward f,
+left l), horizontal range ``r = hypot(f, l)``, lies at azimuth ``atan2(-l, f)`` (clockwise from
+the heading) and depression ``atan2(h, r)`` below the horizon, so at
+
+    u = (W-1)/2 + atan2(-l, f) W / (2 pi)   (wrapped into [-0.5, W-0.5)),
+    v = (H-1)/2 + atan2(h, r) H / pi.
+
+It is seen when ``r > min_depth_m`` (every ground point with h > 0 is below the horizon);
+columns wrap around (bilinear sampling across the seam between the last and first column).
 """
 
 from __future__ import annotations
@@ -63,27 +79,94 @@ def visibility_mask(
     return seen.unsqueeze(1).to(uv.dtype)
 
 
+CAMERA_MODELS = ("pinhole", "panorama")
+
+
+def project_ground_points_panorama(
+    points_body: torch.Tensor, image_wh: tuple[int, int], camera_height_m: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Equirectangular pixels of ground points (convention in the module docstring).
+
+    Args:
+        points_body: ``(n, n, 2)`` or ``(B, n, n, 2)`` (forward_m, left_m) on the ground plane.
+        image_wh: the panorama's size ``(W, H)``.
+        camera_height_m: ``(B,)`` camera height above the ground plane.
+    Returns:
+        ``uv`` ``(B, n, n, 2)`` with u wrapped into ``[-0.5, W - 0.5)`` and ``range_m``
+        ``(B, n, n)`` (horizontal distance from the camera).
+    """
+    W, H = image_wh
+    B = camera_height_m.shape[0]
+    if points_body.dim() == 3:
+        points_body = points_body.unsqueeze(0).expand(B, -1, -1, -1)
+    fwd, left = points_body[..., 0], points_body[..., 1]
+    h = camera_height_m.view(B, 1, 1).to(fwd.dtype)
+    r = torch.hypot(fwd, left)
+    azimuth_cw = torch.atan2(-left, fwd)  # clockwise from the heading, (-pi, pi]
+    depression = torch.atan2(h.expand_as(r), r)  # below the horizon, (0, pi/2] for h > 0
+    u = (W - 1) / 2.0 + azimuth_cw * (W / (2 * torch.pi))
+    u = torch.remainder(u + 0.5, float(W)) - 0.5
+    v = (H - 1) / 2.0 + depression * (H / torch.pi)
+    return torch.stack((u, v), dim=-1), r
+
+
+def visibility_mask_panorama(
+    uv: torch.Tensor, range_m: torch.Tensor, image_wh: tuple[int, int], min_depth_m: float
+) -> torch.Tensor:
+    """``(B, 1, n, n)`` float mask: beyond ``min_depth_m`` and below the horizon."""
+    _, H = image_wh
+    v = uv[..., 1]
+    seen = (range_m > min_depth_m) & (v > (H - 1) / 2.0) & (v <= H - 0.5)
+    return seen.unsqueeze(1).to(uv.dtype)
+
+
+def sample_panorama(feat: torch.Tensor, uv: torch.Tensor, image_wh: tuple[int, int]):
+    """Bilinear samples of ``feat (B, C, h, w)`` (the panorama or its features at any stride) at
+    image pixels ``uv (B, n, n, 2)``, wrapping around in u; rows clamp at the edges."""
+    W, H = image_wh
+    w = feat.shape[-1]
+    # One column copied from the other side on each end: a sample between the last and the
+    # first column then blends the two, as the seam of a 360 deg image must.
+    padded = torch.cat((feat[..., -1:], feat, feat[..., :1]), dim=-1)
+    col = (uv[..., 0] + 0.5) * (w / W) - 0.5 + 1.0  # feature column in the padded map
+    x = 2 * (col + 0.5) / (w + 2) - 1
+    y = 2 * (uv[..., 1] + 0.5) / H - 1
+    grid = torch.stack((x, y), -1).to(feat.dtype)
+    return F.grid_sample(padded, grid, mode="bilinear", padding_mode="border", align_corners=False)
+
+
 class GroundToBEV(nn.Module):
     """Samples ground features (bilinear) onto the camera-centred BEV grid.
 
     ``forward(feat (B,C,h,w), K (B,3,3) of the image of size image_wh, camera_height_m (B,))``
-    returns ``bev (B, C, n, n)`` (zero where unseen) and ``mask (B, 1, n, n)``.
+    returns ``bev (B, C, n, n)`` (zero where unseen) and ``mask (B, 1, n, n)``. With
+    ``camera_model="panorama"`` the image is an equirectangular panorama and ``K`` is ignored.
     """
 
-    def __init__(self, n_cells: int, m_per_cell: float, min_depth_m: float):
+    def __init__(
+        self, n_cells: int, m_per_cell: float, min_depth_m: float, camera_model: str = "pinhole"
+    ):
         super().__init__()
+        if camera_model not in CAMERA_MODELS:
+            raise ValueError(f"camera_model must be one of {CAMERA_MODELS}, got {camera_model!r}")
         self.n_cells = n_cells
         self.m_per_cell = m_per_cell
         self.min_depth_m = min_depth_m
+        self.camera_model = camera_model
 
     def geometry(self, K, camera_height_m, image_wh):
         pts = grid_points_body(self.n_cells, self.m_per_cell, K.device, K.dtype)
+        if self.camera_model == "panorama":
+            uv, rng = project_ground_points_panorama(pts, image_wh, camera_height_m.to(K.dtype))
+            return uv, visibility_mask_panorama(uv, rng, image_wh, self.min_depth_m)
         uv, depth = project_ground_points(pts, K, camera_height_m)
         return uv, visibility_mask(uv, depth, image_wh, self.min_depth_m)
 
     def forward(self, feat, K, camera_height_m, image_wh):
         W, H = image_wh
         uv, mask = self.geometry(K, camera_height_m, image_wh)
+        if self.camera_model == "panorama":
+            return sample_panorama(feat, uv, image_wh) * mask, mask
         # align_corners=False: normalised -1/+1 are the image's outer edges, so a pixel
         # coordinate u maps to 2 (u + 0.5) / W - 1 whatever the feature map's stride.
         grid = torch.stack((2 * (uv[..., 0] + 0.5) / W - 1, 2 * (uv[..., 1] + 0.5) / H - 1), -1)

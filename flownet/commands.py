@@ -58,7 +58,36 @@ def add_eval_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--checkpoint", default=None, help="trained weights (method 'network')")
     p.add_argument("--config", default=None, help="sizes for method 'ipm-ncc' (default cpu-small)")
     p.add_argument("--data", required=True, help="data set folder, or 'synthetic[:TOWNS]'")
-    p.add_argument("--split", default="test2", help="test1 | test2 | val")
+    p.add_argument(
+        "--split",
+        default="test2",
+        help="split(s), comma-separated: test1 | test2 | val (satfuse, KITTI); "
+        "[same-|cross-]test (VIGOR); log1-test,log2-test (Ford); test1,test2,test3 (Oxford)",
+    )
+    p.add_argument(
+        "--orientation",
+        default="aligned",
+        choices=["aligned", "unknown", "both"],
+        help="panoramas: known heading (aligned), unknown (random heading in "
+        "+-rotation-range-deg, found by a heading search) or both (the rows of the paper's Table 3)",
+    )
+    p.add_argument(
+        "--unknown-orientation",
+        action="store_true",
+        help="same as --orientation unknown",
+    )
+    p.add_argument(
+        "--heading-hypotheses",
+        type=int,
+        default=8,
+        help="unknown orientation: headings searched (the panorama rolled by 360/N deg steps)",
+    )
+    p.add_argument(
+        "--rotation-range-deg",
+        type=float,
+        default=180.0,
+        help="unknown orientation: headings drawn uniform in +-this (VIGOR: 180)",
+    )
     p.add_argument("--method", default="network", choices=["network", "ipm-ncc"])
     p.add_argument("--limit", type=int, default=None, help="at most N frames")
     p.add_argument(
@@ -92,8 +121,12 @@ def run_eval(args) -> int:
     if args.method == "network" and not args.checkpoint:
         raise ConfigError("eval: --checkpoint is required for method 'network'")
     result = evaluate_cli(args)
-    json.dump(result["table"], sys.stdout, indent=2)
+    runs = result.get("runs")
+    tables = {k: r["table"] for k, r in runs.items()} if runs else result["table"]
+    json.dump(tables if runs and len(runs) > 1 else result["table"], sys.stdout, indent=2)
     print()
+    if result.get("paper_table"):
+        print(result["paper_table"])
     return 0
 
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+from typing import Literal
 
 from pydantic import Field, model_validator
 
@@ -38,6 +39,9 @@ class ModelConfig(StrictModel):
     iters: int = Field(gt=0)  # GRU iterations at inference
     refine_res_blocks: int = Field(default=1, ge=0)
     min_depth_m: float = Field(default=1.0, gt=0.0)  # BEV cells nearer than this are not seen
+    # Ground camera: a pinhole with K, or a north-aligned equirectangular panorama (VIGOR; K
+    # unused). The default keeps the hash of every pinhole checkpoint (defaults are not hashed).
+    camera_model: Literal["pinhole", "panorama"] = "pinhole"
     # Cost switches (the paper: both True). With upsample_every_iter False only the last
     # iteration's flow is convex-upsampled (earlier ones are supervised at 1/8); with
     # pose_from_full_res False every Procrustes solve uses the 1/8 cells, not the pixels.

@@ -47,20 +47,26 @@ class ConcatSplits:
             p.set_noise_scale(scale)
 
 
-def open_split(data: str, split: str, cfg: ModelConfig, noise_scale: float = 1.0, seed: int = 0):
+def open_split(data: str, split: str, cfg: ModelConfig, noise_scale: float = 1.0, seed: int = 0,
+               rotation_range_deg: float = 0.0):  # fmt: skip
     """A map-style data set of dict items for one split.
 
     ``data`` may list several data-set folders separated by commas: the train split is their
     union; val and the test splits come from the first folder only (so that extra training
-    towns never leak into, or dilute, the evaluation).
+    towns never leak into, or dilute, the evaluation). A folder's layout picks its reader
+    (``sequences.crossview_dataset.open_crossview``): satfuse data sets and HighlyAccurate KITTI
+    take ``train|val|test1|test2``, VIGOR ``[same-|cross-]train|val|test``, Ford
+    ``log<N>-train|test``, Oxford ``train|val|test1|test2|test3``. ``rotation_range_deg`` rolls
+    panoramas by a random heading in +-range (VIGOR's unknown orientation at 180).
     """
     if "," in data:
         dirs = [d for d in data.split(",") if d]
         if split != "train":
-            return open_split(dirs[0], split, cfg, noise_scale, seed)
+            return open_split(dirs[0], split, cfg, noise_scale, seed, rotation_range_deg)
         # Another seed per folder: item i of each would otherwise share its prior noise.
         parts = [
-            open_split(d, split, cfg, noise_scale, seed + 7919 * k) for k, d in enumerate(dirs)
+            open_split(d, split, cfg, noise_scale, seed + 7919 * k, rotation_range_deg)
+            for k, d in enumerate(dirs)
         ]
         return ConcatSplits(parts)
     if data.startswith("synthetic"):
@@ -84,10 +90,11 @@ def open_split(data: str, split: str, cfg: ModelConfig, noise_scale: float = 1.0
     if not root.is_dir():
         raise InputError(root, "data set folder not found (or use 'synthetic')")
     try:
-        from sequences.crossview_dataset import CrossViewDataset
+        from sequences.crossview_dataset import dataset_layout, open_crossview
     except ModuleNotFoundError as exc:
         raise InputError(root, f"cannot read simulated data sets here ({exc})") from None
-    return CrossViewDataset(
+    layout = dataset_layout(root)
+    ds = open_crossview(
         root,
         split,
         ground_size_wh=(cfg.ground_width_px, cfg.ground_height_px),
@@ -95,8 +102,24 @@ def open_split(data: str, split: str, cfg: ModelConfig, noise_scale: float = 1.0
         m_per_px=cfg.m_per_px,
         seed=seed,
         noise_scale=noise_scale,
-        mosaic_cache=64,  # every town of a split stays decoded (a miss re-reads a big PNG)
+        rotation_range_deg=rotation_range_deg,
+        # every town of a split stays decoded (a miss re-reads a big PNG)
+        **({"mosaic_cache": 64} if layout in ("synthetic", "highlyaccurate") else {}),
     )
+    check_camera_model(ds, cfg, root)
+    return ds
+
+
+def check_camera_model(ds, cfg: ModelConfig, source) -> None:
+    """One clear line when a panorama data set meets a pinhole network or the reverse."""
+    model = getattr(ds, "camera_model", "pinhole")
+    if model != cfg.camera_model:
+        raise InputError(
+            source,
+            f"the data set's ground camera is a {model}, the network's camera_model is "
+            f"'{cfg.camera_model}' (use a {model} configuration, e.g. "
+            f"{'cpu-small-pano' if model == 'panorama' else 'cpu-small'})",
+        )
 
 
 def collate(items: list[dict]) -> dict[str, torch.Tensor]:

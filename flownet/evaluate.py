@@ -20,8 +20,80 @@ from sequences.io import atomic_write
 
 from .config import FlownetConfig
 from .data import check_batch, collate, open_split
-from .metrics import pose_errors, summary_table
+from .metrics import format_paper_table, pose_errors, summary_table
 from .noise_model import Calibration, coverage, fit_calibration, shaped_covariance
+
+
+def hypothesis_rolls(width_px: int, n_hypotheses: int) -> list[int]:
+    """Columns by which hypothesis k rolls the panorama to the right: ``-round(k W / N)``,
+    i.e. the camera's yaw relative to the prior is turned by ``-2 pi k / N`` (about), so that
+    one hypothesis lies within ``pi / N`` of the network's trained (aligned) range."""
+    if n_hypotheses < 1:
+        raise ValueError(f"need at least one heading hypothesis, got {n_hypotheses}")
+    return [-int(round(k * width_px / n_hypotheses)) for k in range(n_hypotheses)]
+
+
+def roll_to_yaw_rad(roll_px, width_px: int):
+    """Counter-clockwise yaw change of a panorama rolled right by ``roll_px`` columns (the
+    centre column then looks at what column ``c - roll`` saw: ``2 pi roll / W`` to the left)."""
+    return 2 * np.pi * np.asarray(roll_px, dtype=float) / width_px
+
+
+@torch.no_grad()
+def heading_search(model, ground, K, camera_height_m, satellite, n_hypotheses: int,
+                   iters=None, select: str = "score") -> dict:  # fmt: skip
+    """Unknown orientation: run the network on ``n_hypotheses`` rolls of each panorama and keep
+    the best per frame.
+
+    Hypothesis k rolls the panorama right by ``r_k`` columns (:func:`hypothesis_rolls`), which
+    turns the camera's yaw by ``d_k = 2 pi r_k / W``; the network estimates the rolled camera's
+    pose ``(f, l, yaw_k)``, so the original camera is at ``(f, l, yaw_k - d_k)`` (a roll about
+    the panorama's own centre moves no pixel's ground point: the position is unchanged). The
+    best hypothesis has the highest score (mean confidence over the seen BEV cells,
+    ``select="score"``) or the smallest position variance of the Procrustes fit
+    (``select="residual"``). Returns ``pose`` (B, 3) float64 with the recovered yaw, ``cov_raw``,
+    ``n_eff``, ``score``, ``valid`` of the chosen hypothesis, ``best`` (B,) its index, and
+    ``scores``, ``yaws_rad`` (B, N) of every hypothesis.
+    """
+    from .inference import frame_scores
+
+    W = ground.shape[-1]
+    rolls = hypothesis_rolls(W, n_hypotheses)
+    poses, covs, neffs, scores, valids = [], [], [], [], []
+    for r in rolls:
+        out = model(torch.roll(ground, r, dims=-1), K, camera_height_m, satellite, iters=iters)
+        pose = out["pose"].detach().to(torch.float64).clone()
+        pose[:, 2] = torch.atan2(
+            torch.sin(pose[:, 2] - float(roll_to_yaw_rad(r, W))),
+            torch.cos(pose[:, 2] - float(roll_to_yaw_rad(r, W))),
+        )
+        poses.append(pose.numpy())
+        covs.append(out["cov_raw"].numpy())
+        neffs.append(out["n_eff"].numpy())
+        scores.append(np.asarray(frame_scores(out), float))
+        valids.append(out["pose_valid"][:, -1].numpy())
+    P, C = np.stack(poses, 1), np.stack(covs, 1)  # (B, N, 3), (B, N, 3, 3)
+    S, V = np.stack(scores, 1), np.stack(valids, 1).astype(bool)
+    if select == "score":
+        merit = S
+    elif select == "residual":
+        merit = -(C[..., 0, 0] + C[..., 1, 1])
+    else:
+        raise ValueError(f"select must be 'score' or 'residual', got {select!r}")
+    merit = np.where(V & np.isfinite(merit), merit, -np.inf)
+    best = np.argmax(merit, axis=1)
+    b = np.arange(len(best))
+    return {
+        "pose": P[b, best],
+        "cov_raw": C[b, best],
+        "n_eff": np.stack(neffs, 1)[b, best],
+        "score": S[b, best],
+        "valid": V[b, best],
+        "best": best,
+        "scores": S,
+        "yaws_rad": P[..., 2],
+        "rolls_px": np.asarray(rolls),
+    }
 
 
 def frame_indices(n_total: int, limit=None, every: int = 1) -> list[int]:
@@ -32,35 +104,49 @@ def frame_indices(n_total: int, limit=None, every: int = 1) -> list[int]:
 
 @torch.no_grad()
 def predict_split(model, cfg: FlownetConfig, data: str, split: str, limit=None, batch_size=4,
-                  iters=None, progress=True, keep_outputs: int = 0, every: int = 1):  # fmt: skip
-    """Run the network over a split: arrays T_pred, T_true, cov_shape, score, valid."""
+                  iters=None, progress=True, keep_outputs: int = 0, every: int = 1,
+                  rotation_range_deg: float = 0.0, heading_hypotheses: int = 0):  # fmt: skip
+    """Run the network over a split: arrays T_pred, T_true, cov_shape, score, valid.
+
+    ``rotation_range_deg`` rolls each panorama by a random heading (reproducible per frame);
+    ``heading_hypotheses`` N > 0 estimates through :func:`heading_search` (the yaw is then
+    recovered over the full circle; ``best_hypothesis`` is returned per frame)."""
     from tqdm import tqdm
 
-    ds = open_split(data, split, cfg.model, noise_scale=1.0, seed=cfg.train.seed)
+    from .inference import frame_scores
+
+    ds = open_split(data, split, cfg.model, noise_scale=1.0, seed=cfg.train.seed,
+                    rotation_range_deg=rotation_range_deg)  # fmt: skip
     idx = frame_indices(len(ds), limit, every)
     n = len(idx)
-    preds, trues, covs, scores, valids, kept, priors = [], [], [], [], [], [], []
+    preds, trues, covs, scores, valids, kept, priors, best = [], [], [], [], [], [], [], []
     t0 = time.time()
     for s in tqdm(range(0, n, batch_size), disable=not progress, desc=f"eval {split}"):
         items = [ds[i] for i in idx[s : s + batch_size]]
         batch = collate(items)
         check_batch(batch, cfg.model, data)
-        out = model(
-            batch["ground"], batch["K"], batch["camera_height_m"], batch["satellite"], iters=iters
-        )
-        preds.append(out["pose"].numpy())
+        args = (batch["ground"], batch["K"], batch["camera_height_m"], batch["satellite"])
+        if heading_hypotheses:
+            hs = heading_search(model, *args, n_hypotheses=heading_hypotheses, iters=iters)
+            preds.append(hs["pose"])
+            covs.append(shaped_covariance(hs["cov_raw"], hs["n_eff"]))
+            scores.append(hs["score"])
+            valids.append(hs["valid"])
+            best.append(hs["best"])
+        else:
+            out = model(*args, iters=iters)
+            preds.append(out["pose"].numpy())
+            covs.append(shaped_covariance(out["cov_raw"].numpy(), out["n_eff"].numpy()))
+            scores.append(frame_scores(out))
+            valids.append(out["pose_valid"][:, -1].numpy())
+            for j in range(len(items)):
+                if len(kept) < keep_outputs:
+                    kept.append((items[j], {k: _pick(v, j) for k, v in out.items()}))
         trues.append(batch["T_prior_cam"].numpy().astype(float))
-        covs.append(shaped_covariance(out["cov_raw"].numpy(), out["n_eff"].numpy()))
-        from .inference import frame_scores
-
-        scores.append(frame_scores(out))
-        valids.append(out["pose_valid"][:, -1].numpy())
         if "T_w_prior" in batch:
             priors.append(batch["T_w_prior"].numpy())
-        for j in range(len(items)):
-            if len(kept) < keep_outputs:
-                kept.append((items[j], {k: _pick(v, j) for k, v in out.items()}))
     return {
+        "best_hypothesis": np.concatenate(best) if best else None,
         "T_pred": np.concatenate(preds),
         "T_true": np.concatenate(trues),
         "cov_shape": np.concatenate(covs),
@@ -84,20 +170,45 @@ def _pick(v, j):
 def evaluate(model, cfg, data, split, limit=None, batch_size=4, iters=None, calibrate_on="val",
              calibration_frames=256, calibration: Calibration | None = None, viz=0, out_dir=None,
              progress=True, extra: dict | None = None,
-             every: int = 1):  # fmt: skip
-    """The table (+ coverage with a scale fitted on ``calibrate_on``) for one split."""
+             every: int = 1, rotation_range_deg: float = 0.0,
+             heading_hypotheses: int = 0, name: str | None = None):  # fmt: skip
+    """The table (+ coverage with a scale fitted on ``calibrate_on``) for one split.
+
+    ``name`` labels the outputs (``metrics_<name>.json``; default the split)."""
     res = predict_split(
-        model, cfg, data, split, limit, batch_size, iters, progress, keep_outputs=viz, every=every
+        model,
+        cfg,
+        data,
+        split,
+        limit,
+        batch_size,
+        iters,
+        progress,
+        keep_outputs=viz,
+        every=every,
+        rotation_range_deg=rotation_range_deg,
+        heading_hypotheses=heading_hypotheses,
     )
     ok = res["valid"].astype(bool)
     errs = pose_errors(res["T_pred"][ok], res["T_true"][ok])
     table = summary_table(errs)
     table["degenerate_frames"] = int((~ok).sum())
     table["seconds_per_frame"] = res["seconds_per_frame"]
-    result = {"split": split, "table": table, "every": every, "limit": limit, **(extra or {})}
+    result = {"split": split, "name": name or split, "table": table, "every": every,
+              "limit": limit, "rotation_range_deg": rotation_range_deg,
+              "heading_hypotheses": heading_hypotheses, **(extra or {})}  # fmt: skip
     if calibration is None and calibrate_on:
         cal = predict_split(
-            model, cfg, data, calibrate_on, calibration_frames, batch_size, iters, progress
+            model,
+            cfg,
+            data,
+            calibrate_on,
+            calibration_frames,
+            batch_size,
+            iters,
+            progress,
+            rotation_range_deg=rotation_range_deg,
+            heading_hypotheses=heading_hypotheses,
         )
         v = cal["valid"].astype(bool)
         calibration = fit_calibration(cal["cov_shape"][v], cal["T_pred"][v], cal["T_true"][v])
@@ -118,17 +229,23 @@ def evaluate(model, cfg, data, split, limit=None, batch_size=4, iters=None, cali
             from .viz import figure5
 
             for k, (item, out) in enumerate(res["kept"]):
-                figure5(item, out, cfg.model, Path(out_dir) / f"fig5_{split}_{k:03d}.png")
+                figure5(
+                    item,
+                    out,
+                    cfg.model,
+                    Path(out_dir) / f"fig5_{(name or split).replace(' ', '_')}_{k:03d}.png",
+                )
     return result
 
 
 def write_outputs(out_dir: Path, result: dict, errs: dict) -> None:
     out_dir.mkdir(parents=True, exist_ok=True)
     public = {k: v for k, v in result.items() if k != "frames"}
-    with atomic_write(out_dir / f"metrics_{result['split']}.json") as f:
+    name = result.get("name", result["split"]).replace(" ", "_")
+    with atomic_write(out_dir / f"metrics_{name}.json") as f:
         json.dump(public, f, indent=2)
     fr = result["frames"]
-    with atomic_write(out_dir / f"frames_{result['split']}.csv", newline="") as f:
+    with atomic_write(out_dir / f"frames_{name}.csv", newline="") as f:
         w = csv.writer(f)
         w.writerow(["pred_fwd_m", "pred_left_m", "pred_yaw_rad", "true_fwd_m", "true_left_m",
                     "true_yaw_rad", "score", "valid"])  # fmt: skip
@@ -141,7 +258,13 @@ def evaluate_cli(args) -> dict:
     if args.threads:
         torch.set_num_threads(args.threads)
     if args.method == "ipm-ncc":
+        from sequences.errors import ConfigError
+
         from .baseline_ipm import evaluate_baseline
+        from .config import load_flownet_config
+
+        if load_flownet_config(args.config or "cpu-small").model.camera_model != "pinhole":
+            raise ConfigError("eval: the ipm-ncc baseline projects pinhole images only")
 
         return evaluate_baseline(args)
     from .inference import load_model
@@ -155,8 +278,71 @@ def evaluate_cli(args) -> dict:
         model.cfg = model.cfg.model_copy(update=switches[name])
         cfg = cfg.model_copy(update={"model": model.cfg})
     calibration = model.calibration if not args.calibrate_on else None
-    return evaluate(model, cfg, args.data, args.split, limit=args.limit, batch_size=args.batch_size,
-                    iters=args.iters, calibrate_on=args.calibrate_on or None,
-                    calibration_frames=args.calibration_frames, calibration=calibration, viz=args.viz,
-                    out_dir=args.out, every=args.every,
-                    extra={"inference_ablation": list(getattr(args, "inference_ablation", []))})  # fmt: skip
+    runs = eval_runs(args.split, orientation_of(args), getattr(args, "heading_hypotheses", 8),
+                     getattr(args, "rotation_range_deg", 180.0), cfg.model.camera_model)  # fmt: skip
+    results = {}
+    for run in runs:
+        results[run["name"]] = evaluate(
+            model, cfg, args.data, run["split"], limit=args.limit, batch_size=args.batch_size,
+            iters=args.iters, calibrate_on=args.calibrate_on or None,
+            calibration_frames=args.calibration_frames, calibration=calibration, viz=args.viz,
+            out_dir=args.out, every=args.every, rotation_range_deg=run["rotation_range_deg"],
+            heading_hypotheses=run["heading_hypotheses"], name=run["name"],
+            extra={"inference_ablation": list(getattr(args, "inference_ablation", []))},
+        )  # fmt: skip
+    first = next(iter(results.values()))
+    table_name = paper_table_name(args.data, cfg.model.camera_model)
+    first["runs"] = results
+    first["paper_table"] = format_paper_table(
+        table_name, {k: r["table"] for k, r in results.items()}
+    )
+    return first
+
+
+def orientation_of(args) -> str:
+    if getattr(args, "unknown_orientation", False):
+        return "unknown"
+    return getattr(args, "orientation", "aligned") or "aligned"
+
+
+def eval_runs(splits: str, orientation: str, heading_hypotheses: int, rotation_range_deg: float,
+              camera_model: str) -> list[dict]:  # fmt: skip
+    """One run per (split, orientation): ``--split a,b`` and ``--orientation both`` multiply.
+    Unknown orientation rolls each panorama by a random heading in +-``rotation_range_deg``
+    and searches ``heading_hypotheses`` headings; names are ``<split>`` for pinhole data,
+    ``<split> aligned`` / ``<split> unknown`` for panoramas (the rows of the paper's Table 3)."""
+    from sequences.errors import ConfigError
+
+    if orientation not in ("aligned", "unknown", "both"):
+        raise ConfigError(f"eval: orientation must be aligned, unknown or both, got {orientation}")
+    if orientation != "aligned" and camera_model != "panorama":
+        raise ConfigError("eval: unknown orientation needs a panorama network (camera_model)")
+    if orientation != "aligned" and heading_hypotheses < 1:
+        raise ConfigError("eval: unknown orientation needs --heading-hypotheses >= 1")
+    kinds = ["aligned", "unknown"] if orientation == "both" else [orientation]
+    runs = []
+    for split in [s for s in splits.split(",") if s]:
+        for kind in kinds:
+            unknown = kind == "unknown"
+            runs.append({
+                "split": split,
+                "name": f"{split} {kind}" if camera_model == "panorama" else split,
+                "rotation_range_deg": rotation_range_deg if unknown else 0.0,
+                "heading_hypotheses": heading_hypotheses if unknown else 0,
+            })  # fmt: skip
+    if not runs:
+        raise ConfigError("eval: --split names no split")
+    return runs
+
+
+def paper_table_name(data: str, camera_model: str) -> str:
+    """Which of the paper's tables a data set's rows belong in (by its folder's layout)."""
+    data = data.split(",")[0]  # val/test come from the first folder
+    if data.startswith("synthetic"):
+        return "vigor" if camera_model == "panorama" else "kitti"
+    from sequences.crossview_dataset import dataset_layout
+
+    layout = dataset_layout(data)
+    if layout in ("vigor", "ford", "oxford"):
+        return layout
+    return "vigor" if camera_model == "panorama" else "kitti"

@@ -73,3 +73,82 @@ def format_table(rows: dict[str, dict[str, float]]) -> str:
         vals = " | ".join(f"{row[k]:.2f}" for k, _ in cols)
         lines.append(f"| {name} | {int(row['frames'])} | {vals} |")
     return "\n".join(lines)
+
+
+# ---------------------------------------------------------------------- the paper's tables
+# Which table a data set's results go in, and its columns (key, header); None = a blank cell.
+PAPER_TABLES = {
+    "kitti": ("Table 1 (KITTI)", None),
+    "ford": ("Table 2 (Ford multi-AV)", None),
+    "vigor": (
+        "Table 3 (VIGOR)",
+        [
+            ("location_mean_m", "mean m"),
+            ("location_median_m", "median m"),
+            ("yaw_mean_deg", "yaw mean deg"),
+            ("yaw_median_deg", "yaw median deg"),
+        ],
+    ),
+    "oxford": ("Table 4 (Oxford RobotCar)", None),
+}
+RECALL_COLUMNS = [
+    ("location_mean_m", "mean m"),
+    ("location_median_m", "median m"),
+    ("lateral_recall_1m_pct", "lat@1"),
+    ("lateral_recall_3m_pct", "lat@3"),
+    ("lateral_recall_5m_pct", "lat@5"),
+    ("longitudinal_recall_1m_pct", "lon@1"),
+    ("longitudinal_recall_3m_pct", "lon@3"),
+    ("longitudinal_recall_5m_pct", "lon@5"),
+    ("yaw_mean_deg", "yaw mean"),
+    ("yaw_median_deg", "yaw median"),
+    ("yaw_recall_1deg_pct", "yaw@1"),
+    ("yaw_recall_3deg_pct", "yaw@3"),
+    ("yaw_recall_5deg_pct", "yaw@5"),
+]
+LAYOUT_TO_TABLE = {"highlyaccurate": "kitti", "synthetic": "kitti", "synthetic-panorama": "vigor"}
+
+
+def _cell(row: dict, key: str) -> str:
+    v = row.get(key)
+    return "-" if v is None else f"{v:.2f}"
+
+
+def format_paper_table(dataset: str, rows: dict[str, dict[str, float]]) -> str:
+    """The paper's table for ``dataset`` (``kitti``, ``ford``, ``vigor``, ``oxford``) as markdown.
+
+    ``rows`` maps a row name to a :func:`summary_table` row. KITTI (Table 1) and Ford (Table 2):
+    one row per split with mean/median location, lateral and longitudinal recall at 1/3/5 m,
+    mean/median yaw and yaw recall at 1/3/5 deg. VIGOR (Table 3): one row per (area,
+    orientation), e.g. ``cross-test aligned`` and ``cross-test unknown``, with mean/median
+    location and mean/median yaw; the yaw columns of aligned rows are blank (their yaw is
+    given). Oxford (Table 4): one line with mean and median location for each of test1-3 (the
+    rows named ``test1``, ``test2``, ``test3``; a missing one is blank).
+    """
+    if dataset not in PAPER_TABLES:
+        raise ValueError(f"no paper table for data set {dataset!r}; one of {sorted(PAPER_TABLES)}")
+    title, cols = PAPER_TABLES[dataset]
+    if dataset == "oxford":
+        tests = ("test1", "test2", "test3")
+        head = "| " + " | ".join(f"{t} mean m | {t} median m" for t in tests) + " |"
+        cells = []
+        for t in tests:
+            r = rows.get(t, {})
+            cells += [_cell(r, "location_mean_m"), _cell(r, "location_median_m")]
+        frames = ", ".join(f"{t}: {int(rows[t]['frames'])}" for t in tests if t in rows)
+        lines = [
+            f"{title} (frames {frames})",
+            "",
+            head,
+            "|" + "---|" * 6,
+            "| " + " | ".join(cells) + " |",
+        ]
+        return "\n".join(lines)
+    cols = cols or RECALL_COLUMNS
+    lines = [title, "", "| row | frames | " + " | ".join(h for _, h in cols) + " |"]
+    lines.append("|" + "---|" * (len(cols) + 2))
+    for name, row in rows.items():
+        aligned = dataset == "vigor" and name.endswith("aligned")
+        vals = ["-" if aligned and k.startswith("yaw") else _cell(row, k) for k, _ in cols]
+        lines.append(f"| {name} | {int(row['frames'])} | " + " | ".join(vals) + " |")
+    return "\n".join(lines)

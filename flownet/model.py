@@ -49,8 +49,9 @@ class DenseFlowNet(nn.Module):
         C = cfg.feature_dim
         self.ground_encoder = ResNetEncoder(C, cfg.pretrained_resnet_path)
         self.sat_encoder = ResNetEncoder(C, cfg.pretrained_resnet_path)
-        self.projector = GroundToBEV(cfg.grid_cells, cfg.m_per_cell, cfg.min_depth_m)
-        self.full_projector = GroundToBEV(cfg.sat_size_px, cfg.m_per_px, cfg.min_depth_m)
+        cam = cfg.camera_model
+        self.projector = GroundToBEV(cfg.grid_cells, cfg.m_per_cell, cfg.min_depth_m, cam)
+        self.full_projector = GroundToBEV(cfg.sat_size_px, cfg.m_per_px, cfg.min_depth_m, cam)
         self.refine = RefineBlock(C, C, cfg.refine_res_blocks) if cfg.use_refine_block else None
         self.context = RefineBlock(C, cfg.hidden_dim + cfg.context_dim, cfg.refine_res_blocks)
         self.update = UpdateBlock(

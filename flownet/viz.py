@@ -28,9 +28,12 @@ def figure5(item: dict, out: dict, cfg, path: Path, n_matches: int = 60) -> None
     fig, axes = plt.subplots(1, 3, figsize=(15, 5), gridspec_kw={"width_ratios": [2, 1, 1]})
     axes[0].imshow(ground)
     axes[0].set_title("ground image")
-    from .baseline_ipm import ipm
+    if getattr(cfg, "camera_model", "pinhole") == "panorama":
+        bev = panorama_bev(ground, float(item["camera_height_m"]), S, m)
+    else:
+        from .baseline_ipm import ipm
 
-    bev, _ = ipm(ground, np.asarray(item["K"], float), float(item["camera_height_m"]), S, m)
+        bev, _ = ipm(ground, np.asarray(item["K"], float), float(item["camera_height_m"]), S, m)
     axes[1].imshow(np.clip(bev, 0, 1))
     axes[1].imshow(np.where(mask, conf, np.nan), alpha=0.45, cmap="jet", vmin=0, vmax=1)
     axes[1].set_title("confidence on the ground image's BEV (camera-centred)")
@@ -63,3 +66,16 @@ def figure5(item: dict, out: dict, cfg, path: Path, n_matches: int = 60) -> None
     fig.savefig(buf, format="png", dpi=90)
     plt.close(fig)
     atomic_write_bytes(path, buf.getvalue())
+
+
+def panorama_bev(ground_hwc: np.ndarray, camera_height_m: float, n: int, m_per_px: float):
+    """The panorama sampled onto the camera-centred n x n ground grid (flownet.bev geometry)."""
+    import torch
+
+    from .bev import GroundToBEV
+
+    H, W = ground_hwc.shape[:2]
+    proj = GroundToBEV(n, m_per_px, min_depth_m=0.5, camera_model="panorama")
+    img = torch.from_numpy(np.ascontiguousarray(ground_hwc.transpose(2, 0, 1)))[None].float()
+    bev, _ = proj(img, torch.eye(3)[None], torch.tensor([camera_height_m]), (W, H))
+    return bev[0].numpy().transpose(1, 2, 0)

@@ -357,3 +357,147 @@ def test_oxford_bad_input(tmp_path):
     (root / "satellite_map_new.png").unlink()
     with pytest.raises(InputError, match="stitched satellite map is missing"):
         open_oxford(root, "train")
+
+
+# ----------------------------------------------------------------------------- Dataset layer
+def _marker_at(sat_chw) -> np.ndarray:
+    """(u, v) centroid of the magenta marker in a served (3, S, S) patch."""
+    s = np.asarray(sat_chw)
+    magenta = (s[0] + s[2]) / 2 - s[1]
+    hit = magenta > 0.5 * magenta.max()
+    vs, us = np.nonzero(hit)
+    assert len(us) > 0 and magenta.max() > 0.3, "marker not in the patch"
+    return np.array([us.mean(), vs.mean()])
+
+
+def _paint(path, size_wh, uv, radius=2):
+    img = np.full((size_wh[1], size_wh[0], 3), 90, np.uint8)
+    cv2.circle(img, (int(round(uv[0])), int(round(uv[1]))), radius, (255, 0, 255), -1)
+    cv2.imwrite(str(path), img)
+
+
+def test_vigor_dataset_item_puts_the_camera_where_the_pose_says(tmp_path):
+    from sequences.crossview_dataset import VigorDataset
+    from sequences.frames import between
+    from sequences.patches import body_to_patch_px
+
+    root = _write_vigor(tmp_path / "VIGOR")
+    split = open_vigor(root, "same", "test")
+    k = next(i for i, lab in enumerate(split.labels) if lab.city == "Seattle")
+    it640 = split.item(k, sat_size_px=640)
+    _paint(split.sat_path(split.labels[k]), (640, 640), (it640.u_px, it640.v_px), radius=12)
+    pano = np.zeros((32, 64, 3), np.uint8)
+    pano[:, 40] = 255  # one bright column: follow it through the roll
+    cv2.imwrite(str(split.ground_path(split.labels[k])), pano)
+    m = 64.5 / 128
+    ds = VigorDataset(root, "same", "test", ground_size_wh=(64, 32), sat_size_px=128, m_per_px=m)
+    assert ds.camera_model == "panorama" and len(ds) == len(split)
+    item = ds[k]
+    T = item["T_prior_cam"].numpy().astype(float)
+    np.testing.assert_allclose(T, between(item["T_w_prior"].numpy(), item["T_w_cam"].numpy()),
+                               atol=1e-5)  # fmt: skip
+    assert T[2] == pytest.approx(0.0, abs=1e-6)  # aligned: the heading is known
+    # the tile is 15.7 m north and 4.0 m east of the panorama: the camera is behind (south of)
+    # and left (west) of the north-up prior at the tile centre
+    assert T[:2] == pytest.approx([-156.0 * 0.100817, 40.0 * 0.100817], abs=1e-4)
+    np.testing.assert_allclose(_marker_at(item["satellite"]), body_to_patch_px(T[0], T[1], 128, m),
+                               atol=0.6)  # fmt: skip
+    assert np.allclose(item["K"].numpy(), np.eye(3)) and float(item["camera_height_m"]) == 2.0
+    # unknown orientation: the panorama rolled, the yaw turned by the roll, the position kept
+    rot = VigorDataset(root, "same", "test", ground_size_wh=(64, 32), sat_size_px=128,
+                       m_per_px=m, rotation_range_deg=180.0, seed=3)[k]  # fmt: skip
+    col = int(np.argmax(rot["ground"][0, 0].numpy()))
+    roll = (col - 40) % 64
+    assert roll == round(rot["rotation_deg"] / 360 * 64) % 64
+    yaw = float(rot["T_prior_cam"][2])
+    assert np.isclose(np.exp(1j * yaw), np.exp(2j * np.pi * roll / 64), atol=1e-5)
+    np.testing.assert_allclose(rot["T_prior_cam"][:2].numpy(), T[:2], atol=1e-5)
+
+
+def test_vigor_dataset_missing_image_names_the_label_row(tmp_path):
+    from sequences.crossview_dataset import VigorDataset
+
+    root = _write_vigor(tmp_path / "VIGOR")
+    split = open_vigor(root, "cross", "test")
+    split.ground_path(split.labels[1]).unlink()
+    ds = VigorDataset(root, "cross", "test", ground_size_wh=(64, 32), sat_size_px=64)
+    with pytest.raises(InputError) as e:
+        ds[1]
+    assert e.value.path == split.labels[1].label_file and e.value.line == 2
+    assert "is missing" in str(e.value)
+
+
+def test_ford_dataset_item_geometry(tmp_path):
+    from sequences.crossview_dataset import FordDataset
+    from sequences.frames import compose
+    from sequences.patches import body_to_patch_px
+
+    root = _write_ford(tmp_path / "Ford", n_train=10)
+    ds = FordDataset(root, 1, "test", ground_size_wh=(64, 32), sat_size_px=128, m_per_px=0.22)
+    it = ds.log.item(0)
+    T_w_cam = compose(np.array([it.east_m, it.north_m, it.yaw_rad]), ds.T_body_cam)
+    _paint(it.sat_path, (400, 400), (199.5 + T_w_cam[0] / 0.22, 199.5 - T_w_cam[1] / 0.22))
+    item = ds[0]
+    T = item["T_prior_cam"].numpy().astype(float)
+    np.testing.assert_allclose(T, compose(it.T_prior_body, ds.T_body_cam), atol=1e-4)
+    np.testing.assert_allclose(_marker_at(item["satellite"]), body_to_patch_px(T[0], T[1], 128, 0.22),
+                               atol=0.6)  # fmt: skip
+    assert float(item["K"][0, 0]) == pytest.approx(945.0 * 64 / 1656)
+    assert float(item["K"][1, 2]) == pytest.approx(430.0 * 32 / 860)
+
+
+def test_oxford_dataset_item_geometry(tmp_path):
+    from sequences.crossview_dataset import OxfordDataset
+    from sequences.patches import body_to_patch_px
+
+    root = _write_oxford(tmp_path / "Oxford")
+    _paint(root / "satellite_map_new.png", (1700, 1300), (1234.4, 987.6))
+    ds = OxfordDataset(root, "test1", ground_size_wh=(64, 32), sat_size_px=512)
+    item = ds[0]
+    m = 0.09240351462361521 * 800 / 512
+    T = item["T_prior_cam"].numpy().astype(float)
+    assert T[2] == pytest.approx(0.0, abs=1e-6) and float(item["m_per_px"]) == pytest.approx(m)
+    np.testing.assert_allclose(_marker_at(item["satellite"]), body_to_patch_px(T[0], T[1], 512, m),
+                               atol=0.6)  # fmt: skip
+    # heading west (yaw_npy 0): the camera 34.9 px east / 188.1 px south of the crop centre is
+    # behind it and to its left
+    assert T[0] < 0 and T[1] > 0
+    assert float(item["K"][0, 2]) == pytest.approx((643.788025 - 40) * 64 / 1200)
+
+
+def test_open_split_dispatches_on_layout_and_reports_bad_rows(tmp_path, capsys):
+    from flownet.checkpoint import save_checkpoint
+    from flownet.config import load_flownet_config, tiny_config
+    from flownet.data import open_split
+    from flownet.model import DenseFlowNet
+    from fusion.cli import main
+    from sequences.crossview_dataset import dataset_layout
+
+    vig = _write_vigor(tmp_path / "VIGOR")
+    ox = _write_oxford(tmp_path / "Oxford")
+    ford = _write_ford(tmp_path / "Ford", n_train=10)
+    assert [dataset_layout(p) for p in (vig, ox, ford)] == ["vigor", "oxford", "ford"]
+    pano = load_flownet_config("cpu-small-pano").model
+    assert len(open_split(str(vig), "cross-test", pano)) == 10
+    with pytest.raises(InputError, match="camera_model"):
+        open_split(str(vig), "cross-test", load_flownet_config("cpu-small").model)
+    with pytest.raises(InputError, match="log<N>-train"):
+        open_split(str(ford), "test2", load_flownet_config("cpu-small").model)
+    f = vig / "splits__corrected" / "Chicago" / "pano_label_balanced__corrected.txt"
+    rows = f.read_text().splitlines()
+    f.write_text(rows[0] + "\n" + " ".join(rows[1].split()[:5]) + "\n")
+    tiny = tiny_config(camera_model="panorama", ground_width_px=64, ground_height_px=32)
+    save_checkpoint(tmp_path / "pano.pt", tiny, DenseFlowNet(tiny.model))
+    code = main(["eval", "--checkpoint", str(tmp_path / "pano.pt"), "--data", str(vig),
+                 "--split", "cross-test", "--calibrate-on", ""])  # fmt: skip
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1
+    assert f"{f}:2" in err[0] and "expected 13 columns" in err[0]
+    (tmp_path / "Oxford" / "2015-08-14-14-54-57").rename(tmp_path / "gone")
+    code = main(["eval", "--method", "ipm-ncc", "--config", "cpu-small", "--data", str(ox),
+                 "--split", "test1"])  # fmt: skip
+    assert code == 2 and "traversal 2015-08-14-14-54-57 is missing" in capsys.readouterr().err
+    # the classical baseline is pinhole only: refused in one line, not run on a panorama
+    code = main(["eval", "--method", "ipm-ncc", "--config", "cpu-small-pano", "--data", str(vig),
+                 "--split", "cross-test"])  # fmt: skip
+    assert code == 2 and "pinhole images only" in capsys.readouterr().err

@@ -223,3 +223,78 @@ def test_several_data_sets_train_together_and_evaluate_on_the_first(ds_root):
 
 def torch_equal(x, y) -> bool:
     return bool((x == y).all())
+
+
+PANO_CFG = DatasetConfig(
+    towns=2, unseen_towns=1, styles=["urban"], town_size_m=(300.0, 300.0), drives_per_town=3, frames_per_drive=3,
+    workers=1, camera=CameraConfig(model="panorama", width_px=64, height_px=32),
+)  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def pano_root(tmp_path_factory):
+    return write_dataset(tmp_path_factory.mktemp("pano") / "set", PANO_CFG, seed=5,
+                         show_progress=False)  # fmt: skip
+
+
+def test_panorama_dataset_is_served_with_its_camera(pano_root):
+    """Panorama drives have no calib_cam_to_cam.txt: synthetic.json describes the camera and
+    CrossViewDataset serves them (north-aligned yaw, identity K, optional heading roll)."""
+    from sequences.synth.drive import read_drive_camera
+
+    root = pano_root
+    meta = json.loads((root / "dataset.json").read_text())
+    assert meta["camera_model"] == "panorama"
+    drive = root / "raw_data" / next(iter(meta["drives"]))
+    assert not (drive.parent / "calib_cam_to_cam.txt").exists()
+    cam = read_drive_camera(drive)
+    assert (cam.model, cam.width_px, cam.height_px, cam.K) == ("panorama", 64, 32, None)
+    sj = json.loads((drive / "synthetic.json").read_text())
+    assert sj["panorama"]["north_aligned"] and sj["camera_model"] == "panorama"
+    ds = CrossViewDataset(root, "test1", ground_size_wh=(64, 32), sat_size_px=64, seed=1)
+    assert ds.camera_model == "panorama"
+    it = ds[1]
+    assert it["ground"].shape == (3, 32, 64) and np.allclose(it["K"].numpy(), np.eye(3))
+    assert float(it["T_w_cam"][2]) == pytest.approx(np.pi / 2)  # north-aligned, any car heading
+    np.testing.assert_allclose(
+        between(it["T_w_prior"].numpy(), it["T_w_cam"].numpy()),
+        it["T_prior_cam"].numpy(),
+        atol=1e-5,
+    )
+    rolled = CrossViewDataset(root, "test1", ground_size_wh=(64, 32), sat_size_px=64, seed=1,
+                              rotation_range_deg=180.0)[1]  # fmt: skip
+    roll = round(rolled["rotation_deg"] / 360 * 64)
+    assert np.array_equal(rolled["ground"].numpy(), np.roll(it["ground"].numpy(), roll, axis=-1))
+    assert np.array_equal(rolled["satellite"].numpy(), it["satellite"].numpy())
+    dyaw = float(rolled["T_prior_cam"][2] - it["T_prior_cam"][2])
+    assert np.isclose(np.exp(1j * dyaw), np.exp(2j * np.pi * roll / 64), atol=1e-5)
+    from flownet.config import load_flownet_config
+    from flownet.data import open_split
+
+    with pytest.raises(InputError, match="camera_model is 'pinhole'"):
+        open_split(str(root), "test1", load_flownet_config("cpu-small").model)
+
+
+def test_eval_prints_table_3_rows_for_panoramas(pano_root, tmp_path, capsys):
+    """satfuse eval on a panorama network: aligned and unknown-orientation rows (heading
+    search), the paper's VIGOR columns; a pinhole data set is refused with exit status 2."""
+    import torch
+
+    from flownet.checkpoint import save_checkpoint
+    from flownet.config import tiny_config
+    from flownet.model import DenseFlowNet
+    from fusion.cli import main
+
+    cfg = tiny_config(camera_model="panorama", ground_width_px=64, ground_height_px=32)
+    torch.manual_seed(0)
+    save_checkpoint(tmp_path / "pano.pt", cfg, DenseFlowNet(cfg.model))
+    out = tmp_path / "eval"
+    rc = main(["eval", "--checkpoint", str(tmp_path / "pano.pt"), "--data", str(pano_root),
+               "--split", "test2", "--limit", "2", "--calibrate-on", "", "--orientation", "both",
+               "--heading-hypotheses", "2", "--out", str(out)])  # fmt: skip
+    text = capsys.readouterr().out
+    assert rc == 0, text
+    assert "Table 3" in text and "| test2 aligned | 2 |" in text and "| test2 unknown | 2 |" in text
+    m = json.loads((out / "metrics_test2_unknown.json").read_text())
+    assert m["heading_hypotheses"] == 2 and m["rotation_range_deg"] == 180.0
+    assert (out / "metrics_test2_aligned.json").is_file()

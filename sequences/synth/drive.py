@@ -19,7 +19,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ..errors import ConfigError
+from ..errors import ConfigError, InputError
 from ..frames import compose, enu_to_geodetic, heading_local_to_datum, wrap_angle
 from ..io import atomic_dir, atomic_write_bytes
 from ..kitti_raw import (
@@ -382,3 +382,46 @@ def _json_default(o):
 
         return asdict(o)
     raise TypeError(f"not JSON serialisable: {type(o)}")
+
+
+@dataclass(frozen=True)
+class DriveCamera:
+    """A synthetic drive's ground camera as recorded in its ``synthetic.json``.
+
+    ``model`` is ``pinhole`` (K in ``calib_cam_to_cam.txt`` beside the drive, and here) or
+    ``panorama`` (equirectangular, north-aligned: the centre column looks north whatever the
+    vehicle's heading, columns run clockwise, rows from +90 to -90 deg elevation).
+    """
+
+    model: str
+    width_px: int
+    height_px: int
+    camera_height_m: float
+    mount_forward_left_m: tuple[float, float]
+    K: np.ndarray | None
+
+
+def read_drive_camera(drive_path: str | Path) -> DriveCamera:
+    """The camera of a synthetic drive from ``<drive>/synthetic.json`` (drives written before
+    the ``camera_model`` key was recorded read as their ``camera.model``, default pinhole)."""
+    path = Path(drive_path) / "synthetic.json"
+    if not path.is_file():
+        raise InputError(path, "synthetic drive has no synthetic.json (camera description)")
+    try:
+        meta = json.loads(path.read_text())
+        cam = meta["camera"]
+        model = meta.get("camera_model", cam.get("model", "pinhole"))
+        K = meta.get("K")
+        out = DriveCamera(
+            model=str(model),
+            width_px=int(cam["width_px"]),
+            height_px=int(cam["height_px"]),
+            camera_height_m=float(meta.get("camera_height_m", cam["camera_height_m"])),
+            mount_forward_left_m=tuple(float(x) for x in meta["camera_mount_forward_left_m"]),
+            K=None if K is None else np.asarray(K, dtype=float),
+        )
+    except (ValueError, KeyError, TypeError) as exc:
+        raise InputError(path, f"camera description is incomplete ({exc!r})") from None
+    if out.model not in ("pinhole", "panorama"):
+        raise InputError(path, f"unknown camera model '{out.model}'")
+    return out

@@ -22,6 +22,15 @@ from .render_satellite import SatelliteShot, render_mosaic, satellite_world
 from .town import World, make_road_graph, make_world, parked_cars
 
 GENERATOR_VERSION = "satfuse-synth-1"
+# The renderer's equirectangular model (render_ground._rays), recorded in every panorama
+# drive's synthetic.json so a reader needs no calibration file.
+PANORAMA_CONVENTION = {
+    "projection": "equirectangular",
+    "north_aligned": True,
+    "centre_column_bearing_deg": 0.0,
+    "columns": "clockwise, 360/W deg per column; column u looks at bearing (u+0.5)/W*360-180",
+    "rows": "elevation +90 deg at the top edge to -90 deg at the bottom edge, 180/H per row",
+}
 
 
 def drive_meta(
@@ -43,6 +52,7 @@ def drive_meta(
         "drive_seed": int(seed),
         "car_epoch": int(epoch),
         "camera": cfg_cam.model_dump(),
+        "camera_model": cam.model,
         "K": cam.K.tolist() if cam.K is not None else None,
         "camera_height_m": cam.camera_height_m,
         "camera_mount_forward_left_m": [cfg_cam.mount_forward_m, cfg_cam.mount_left_m],
@@ -50,6 +60,8 @@ def drive_meta(
         "satellite_shot": shot.to_json(),
         "pose_note": "OXTS = vehicle; T_w_cam = compose(T_w_oxts, (mount_forward, mount_left, 0)); "
         "ENU about 'datum' (the town's, also the mosaic's)",
+        # A panorama has no calib_cam_to_cam.txt: its camera is this description.
+        **({"panorama": PANORAMA_CONVENTION} if cam.model == "panorama" else {}),
         **(extra or {}),
     }
 

@@ -1,0 +1,59 @@
+# cpu-small for north-aligned equirectangular panoramas (the synthetic towns' panorama mode,
+# VIGOR-like), sized to train on this 2-core CPU like cpu-small (see docs/flownet.md):
+# - ground 384 x 192 (W = 2 H, 0.94 deg per pixel): at stride 8 that is 24 feature rows, 12
+#   below the horizon (7.5 deg each); 256 x 128 leaves 8, and a ground point 10 m away
+#   (1.65 m camera) is then less than one feature row below the horizon. The encoder sees
+#   1.5x cpu-small's 384 x 128 pixels;
+# - satellite, grid, channels, iterations, schedule: cpu-small's (192 px at 0.5 m/px, 24x24
+#   cells of 4 m, 48 channels, 3 training / 6 inference iterations, correlation start,
+#   correlation cross-entropy 10). Mirroring is valid for panoramas too (flipping the columns
+#   mirrors about the centre column, the heading).
+# Data: `satfuse simulate --dataset --panorama --width 384 --height 192 --noise 20 20 0 ...`
+# (yaw noise 0: VIGOR's aligned protocol, the heading is known; unknown orientation is
+# evaluated by `satfuse eval --orientation unknown`, a heading search).
+name: cpu-small-pano
+model:
+  camera_model: panorama
+  ground_width_px: 384
+  ground_height_px: 192
+  sat_size_px: 192
+  m_per_px: 0.5
+  feature_dim: 48
+  hidden_dim: 48
+  context_dim: 32
+  motion_dim: 48
+  corr_levels: 4
+  corr_radius: 4
+  iters: 6
+  refine_res_blocks: 1
+  upsample_every_iter: false
+  pose_from_full_res: false
+  init_flow_from_correlation: true
+train:
+  batch_size: 8
+  lr: 4.0e-4
+  lr_final: 2.0e-5
+  beta1: 0.9
+  beta2: 0.999
+  weight_decay: 1.0e-4
+  epochs: 30
+  epoch_size: 1280
+  train_iters: 3
+  gamma: 0.8
+  switch_epoch: 18
+  kappa_initial: 200.0
+  kappa_final: 20.0
+  alpha: 100.0
+  beta_initial: 1.0
+  beta_final: 10.0
+  yaw_loss_per_deg: 1.0
+  corr_ce_weight: 10.0
+  grad_clip: 1.0
+  augment_mirror_prob: 0.5
+  augment_photometric: 0.2
+  noise_curriculum: [[0, 1.0]]
+  seed: 0
+  num_workers: 0
+  checkpoint_every_steps: 50
+  val_every_epochs: 2
+  val_samples: 96

@@ -60,7 +60,8 @@ def _as_batch(x, name: str, dims: int) -> torch.Tensor:
 
 @torch.no_grad()
 def predict(model, ground, K, camera_height_m, satellite, m_per_px, iters: int | None = None):
-    """List of :class:`FramePrediction`, one per frame of the batch."""
+    """List of :class:`FramePrediction`, one per frame of the batch (a panorama checkpoint,
+    ``camera_model: panorama``, ignores ``K``: pass ``np.eye(3)``)."""
     cfg = model.cfg
     g = _as_batch(ground, "ground", 4)
     s = _as_batch(satellite, "satellite", 4)

@@ -59,22 +59,32 @@ def bench_isam2_variants(m: Measurements, cfg: FusionConfig, variants: dict | No
     slows every variant alike), with each variant's filtering answers against the first's
     (median and max position difference, m). ``variants`` maps a name to
     ``isam2`` config overrides; default: the preset against the full relinearization check."""
-    from .tracker import replay
-
     variants = variants or {
         "preset": {},
         "full_relinearization_check": {"partial_relinearization_check": False},
     }
+    configs = {
+        name: cfg.model_copy(update={"isam2": cfg.isam2.model_copy(update=upd)})
+        for name, upd in variants.items()
+    }
+    return bench_isam2_configs(m, configs)
+
+
+def bench_isam2_configs(m: Measurements, configs: dict[str, FusionConfig]) -> dict:
+    """Replays of ``m`` under each named config in one run (e.g. the odometry error models
+    side by side): per-update wall and thread-CPU p50 / p99 ms, and each one's filtering
+    answers against the first config's (median and max position difference, m)."""
+    from .tracker import replay
+
     out: dict = {}
     ref = None
-    for name, upd in variants.items():
-        c = cfg.model_copy(update={"isam2": cfg.isam2.model_copy(update=upd)})
+    for name, c in configs.items():
         tr = replay(m, c, covariance=False)
         row = {
             "step_ms": {q: round(float(np.percentile(tr.step_ms, p)), 4)
-                        for q, p in (("p50", 50), ("p99", 99))},
+                        for q, p in (("p50", 50), ("p99", 99), ("max", 100))},
             "step_cpu_ms": {q: round(float(np.percentile(tr.step_cpu_ms, p)), 4)
-                            for q, p in (("p50", 50), ("p99", 99))},
+                            for q, p in (("p50", 50), ("p99", 99), ("max", 100))},
         }  # fmt: skip
         if ref is None:
             ref = tr.filter_poses

@@ -98,6 +98,35 @@ class ScaleCalibrationConfig(StrictModel):
     online: bool = True  # causal calibration in the tracker
 
 
+class OdometryGaussMarkovConfig(StrictModel):
+    """The odometry's accumulated error as a first-order Gauss-Markov process
+    (``odometry.error_model: gauss_markov``; :func:`fusion.graph.vo_chain`).
+
+    A visual odometry whose map is globally consistent (ORB-SLAM2 with loop closing) does
+    not drift like a random walk: its trajectory, once aligned rigidly with the world,
+    stays within a bounded error that is correlated over a stretch of road. Modelled as
+    ``e_{k+1} = phi_k e_k + w_k``, ``phi_k = exp(-d_k / correlation_m)`` over the distance
+    ``d_k`` travelled, stationary sigma ``sigma_m`` (each position axis) and
+    ``sigma_yaw_rad``. The present between factors are the chain's pair terms; the unary
+    terms are absolute pose priors ``BetweenFactorPose2(A(j), X(i), V_i)`` on each frame
+    against the odometry's own dead-reckoned pose ``V_i``, through one alignment
+    variable ``A(j)`` (world <- odometry frame) per segment of ``alignment_segment_m`` of
+    odometry (None: one rigid alignment for the whole drive), consecutive segments linked
+    by a between factor of sigma ``alignment_link_m`` / ``alignment_link_rad``.
+    """
+
+    # Defaults: ORB-SLAM2 on KITTI 00 after one rigid fit to the OXTS truth (lateral /
+    # longitudinal std 0.84 / 0.75 m, correlation 0.83 at 100 m and 0.37 at 300 m; yaw
+    # 0.0094 rad, correlation 0.29 at 10 m). docs/fusion.md has what it gave.
+    sigma_m: float = Field(0.8, gt=0.0)
+    sigma_yaw_rad: float = Field(0.01, gt=0.0)
+    correlation_m: float = Field(250.0, gt=0.0)
+    correlation_yaw_m: float = Field(10.0, gt=0.0)
+    alignment_segment_m: float | None = Field(None, gt=0.0)
+    alignment_link_m: float = Field(0.5, gt=0.0)
+    alignment_link_rad: float = Field(0.005, gt=0.0)
+
+
 class OdometryConfig(StrictModel):
     """Between factors; per-interval sigma = a + b * distance (+ c * |turn| for yaw).
 
@@ -117,6 +146,11 @@ class OdometryConfig(StrictModel):
     bridge_sigma_mps: float = Field(3.0, gt=0.0)
     bridge_sigma_yaw_radps: float = Field(0.3, gt=0.0)
     scale_calibration: ScaleCalibrationConfig = ScaleCalibrationConfig()
+    #: ``random_walk``: the between factors alone (the error of dead reckoning grows without
+    #: bound). ``gauss_markov``: a bounded, time-correlated error about an aligned odometry
+    #: trajectory (:class:`OdometryGaussMarkovConfig`), for a globally consistent VO.
+    error_model: Literal["random_walk", "gauss_markov"] = "random_walk"
+    gauss_markov: OdometryGaussMarkovConfig = OdometryGaussMarkovConfig()
 
 
 class SolverConfig(StrictModel):

@@ -31,6 +31,17 @@ Factors (all gtsam built-ins; no Python CustomFactor, whose cost grows with the 
   failure that made white-noise GPS worse than no GPS.
 - GPS as white noise (``gps.bias.enabled: false``): ``PoseTranslationPrior2D(X(i),
   z_k - R(yaw_i) delta)``.
+- Odometry error as a Gauss-Markov process (``odometry.error_model: gauss_markov``,
+  :func:`vo_chain`): the odometry's dead-reckoned pose ``V_i`` errs from the truth, after
+  an alignment ``A`` (world <- odometry frame), by ``e_i`` with ``e_{i+1} = phi_i e_i +
+  w_i``. The between factors above are the chain's pair terms; its unary terms are
+  ``BetweenFactorPose2(A(j), X(i), V_i)`` (``A(j)^-1 X(i) = V_i``, the error in the
+  frame of ``V_i``) with the weights of the same exact AR(1) decomposition as the GPS
+  bias, over distance instead of time (position and yaw with their own correlation
+  lengths). ``A(j)`` is one variable per segment of odometry (or one for the drive),
+  expressed about the segment's first odometry pose so that its yaw turns the segment
+  about a point near it; consecutive segments are linked by a between factor; a bridged
+  interval (no odometry) starts a new, unlinked segment and a new chain.
 """
 
 from __future__ import annotations
@@ -39,12 +50,12 @@ from dataclasses import dataclass
 
 import gtsam
 import numpy as np
-from gtsam.symbol_shorthand import G, X
+from gtsam.symbol_shorthand import A, G, X
 
 from sequences.errors import SatfuseError
-from sequences.frames import compose, cov_world_to_body, rot2, wrap_angle
+from sequences.frames import between, compose, cov_world_to_body, inverse, rot2, wrap_angle
 
-from .config import FusionConfig, Kernel
+from .config import FusionConfig, Kernel, OdometryGaussMarkovConfig
 from .inputs import Measurements
 
 #: Sigma (rad) of a factor row that must carry no information (the yaw of the GPS link).
@@ -52,7 +63,18 @@ FREE_SIGMA_RAD = 1.0e2
 #: Sigma (rad) pinning the yaw of the world-aligned GPS-epoch variables to 0.
 PIN_SIGMA_RAD = 1.0e-3
 
-__all__ = ["FactorFactory", "G", "X", "build_graph", "initial_estimate", "gps_chain_sigmas"]
+__all__ = [
+    "A",
+    "FactorFactory",
+    "G",
+    "X",
+    "VoChain",
+    "build_graph",
+    "initial_estimate",
+    "gps_chain_sigmas",
+    "ar1_unary_weights",
+    "vo_chain",
+]
 
 
 def robust(noise, kernel: Kernel, threshold: float):
@@ -91,6 +113,93 @@ def gps_chain_sigmas(t: np.ndarray, sigma_b: np.ndarray, tau_s: float):
     return sig_u, sig_p
 
 
+def ar1_unary_weights(phi: np.ndarray) -> np.ndarray:
+    """Unary weights ``(K,)`` (times ``1/s^2``) of the exact AR(1) chain decomposition for
+    the ``K-1`` correlation coefficients ``phi`` (see the module docstring): 1 for a
+    single node, ``1/(1+phi)`` at the ends, ``1/(1+phi_{k-1}) - phi_k/(1+phi_k)`` inside."""
+    phi = np.asarray(phi, dtype=float)
+    w = np.ones(phi.size + 1)
+    if phi.size:
+        w[1:] = 1.0 / (1.0 + phi)
+        w[:-1] -= phi / (1.0 + phi)
+    return np.maximum(w, 0.0)
+
+
+#: Largest unary sigma of the odometry chain, in stationary sigmas: a node with no weight
+#: (standing still between two equally old nodes) keeps a factor that carries nothing.
+VO_MAX_SIGMA_MULT = 1.0e4
+
+
+def vo_unary_sigmas(w_pos: np.ndarray, w_yaw: np.ndarray,
+                    gm: OdometryGaussMarkovConfig) -> np.ndarray:  # fmt: skip
+    """Per-node sigmas ``(K, 3)`` (m, m, rad) of the odometry chain's unary terms."""
+    w_pos = np.maximum(np.asarray(w_pos, dtype=float), VO_MAX_SIGMA_MULT**-2)
+    w_yaw = np.maximum(np.asarray(w_yaw, dtype=float), VO_MAX_SIGMA_MULT**-2)
+    s_pos = gm.sigma_m / np.sqrt(w_pos)
+    return np.column_stack([s_pos, s_pos, gm.sigma_yaw_rad / np.sqrt(w_yaw)])
+
+
+def vo_phi(d_m: np.ndarray, gm: OdometryGaussMarkovConfig) -> tuple[np.ndarray, np.ndarray]:
+    """AR(1) coefficients (position, yaw) over steps of ``d_m`` metres (inf: no link)."""
+    d = np.asarray(d_m, dtype=float)
+    return np.exp(-d / gm.correlation_m), np.exp(-d / gm.correlation_yaw_m)
+
+
+@dataclass
+class VoChain:
+    """The Gauss-Markov odometry chain of a drive (:func:`vo_chain`)."""
+
+    V_local: np.ndarray  # (N, 3) odometry pose of each frame in its segment's frame
+    segment: np.ndarray  # (N,) int: the alignment variable A(segment) of each frame
+    sigma: np.ndarray  # (N, 3) unary sigmas (m, m, rad), in the frame of V_local
+    links: list  # (j, T_Oj_Oj+1) for each linked pair of consecutive segments
+    first: np.ndarray  # (J,) first frame of each segment
+
+
+def vo_chain(odo_T: np.ndarray, bridged: np.ndarray, gm: OdometryGaussMarkovConfig) -> VoChain:
+    """Unary terms of the Gauss-Markov odometry error over a drive's motions ``odo_T``."""
+    odo_T = np.asarray(odo_T, dtype=float).reshape(-1, 3)
+    bridged = np.asarray(bridged, dtype=bool)
+    n = odo_T.shape[0] + 1
+    V = dead_reckon(odo_T)
+    d = np.hypot(odo_T[:, 0], odo_T[:, 1])
+    d_chain = np.where(bridged, np.inf, d)  # a bridge breaks the chain (phi = 0)
+    phi_p, phi_y = vo_phi(d_chain, gm)
+    sigma = vo_unary_sigmas(ar1_unary_weights(phi_p), ar1_unary_weights(phi_y), gm)
+    seg = np.zeros(n, dtype=int)
+    first = [0]
+    links = []
+    since = 0.0
+    for i in range(1, n):
+        since += d[i - 1]
+        new = bool(bridged[i - 1]) or (
+            gm.alignment_segment_m is not None and since >= gm.alignment_segment_m
+        )
+        if new:
+            if not bridged[i - 1]:
+                links.append((len(first) - 1, between(V[first[-1]], V[i])))
+            first.append(i)
+            since = 0.0
+        seg[i] = len(first) - 1
+    first = np.asarray(first)
+    V_local = between(V[first[seg]], V)
+    return VoChain(V_local, seg, sigma, links, first)
+
+
+def alignment_guess(chain: VoChain, init: np.ndarray) -> np.ndarray:
+    """Initial ``A(j)`` (J, 3): each segment's odometry poses fitted rigidly to ``init``."""
+    out = np.zeros((chain.first.size, 3))
+    for j in range(chain.first.size):
+        idx = np.flatnonzero(chain.segment == j)
+        src, dst = chain.V_local[idx, :2], init[idx, :2]
+        if idx.size >= 2 and np.ptp(src, axis=0).max() >= 1.0:
+            theta, t = _rigid_fit(src, dst, np.ones(idx.size))
+            out[j] = (t[0], t[1], theta)
+        else:
+            out[j] = compose(init[idx[0]], inverse(chain.V_local[idx[0]]))
+    return out
+
+
 @dataclass
 class GpsEpoch:
     """One GPS fix ready for the graph (world metres; delta in the frame's body frame)."""
@@ -114,6 +223,20 @@ class FactorFactory:
     def odometry(self, i: int, T_i_j: np.ndarray, cov_body: np.ndarray):
         noise = gtsam.noiseModel.Gaussian.Covariance(np.asarray(cov_body, dtype=float))
         return gtsam.BetweenFactorPose2(X(i), X(i + 1), gtsam.Pose2(*map(float, T_i_j)), noise)
+
+    def vo_unary(self, i: int, j: int, V_local: np.ndarray, sigma: np.ndarray):
+        """Unary term of the Gauss-Markov odometry error: ``A(j)^-1 X(i) = V_local``."""
+        noise = gtsam.noiseModel.Diagonal.Sigmas(np.asarray(sigma, dtype=float))
+        return gtsam.BetweenFactorPose2(A(j), X(i), gtsam.Pose2(*map(float, V_local)), noise)
+
+    def alignment_link(self, j: int, T_Oj_Ok: np.ndarray):
+        """Consecutive alignment segments ``A(j) -> A(j+1)``: the odometry's motion between
+        their origins, with the link's sigma (how much the alignment may change)."""
+        gm = self.cfg.odometry.gauss_markov
+        noise = gtsam.noiseModel.Diagonal.Sigmas(
+            np.array([gm.alignment_link_m, gm.alignment_link_m, gm.alignment_link_rad])
+        )
+        return gtsam.BetweenFactorPose2(A(j), A(j + 1), gtsam.Pose2(*map(float, T_Oj_Ok)), noise)
 
     # -- cross-view
     def crossview_inflation(self, frame_dt_s: float) -> float:
@@ -304,6 +427,14 @@ def build_graph(m: Measurements, cfg: FusionConfig, init: np.ndarray, *, crossvi
         values.insert(X(i), gtsam.Pose2(*map(float, init[i])))
     for i in range(n - 1):
         graph.add(ff.odometry(i, m.odo_T[i], m.odo_cov[i]))
+    if cfg.odometry.error_model == "gauss_markov":
+        chain = vo_chain(m.odo_T, m.odo_bridged, cfg.odometry.gauss_markov)
+        for j, a in enumerate(alignment_guess(chain, init)):
+            values.insert(A(j), gtsam.Pose2(*map(float, a)))
+        for i in range(n):
+            graph.add(ff.vo_unary(i, int(chain.segment[i]), chain.V_local[i], chain.sigma[i]))
+        for j, T_link in chain.links:
+            graph.add(ff.alignment_link(j, T_link))
     if use_crossview and m.cv_frame.size:
         # Cross-view errors are correlated between neighbouring frames: the exact AR(1)
         # chain (unary terms with their weights, pair terms on the change of error).

@@ -27,6 +27,11 @@ an answer, and :meth:`Tracker.estimate` for the current pose and covariance.
   to the predicted pose once the track is established, agreement with a GPS fix before.
 - Odometry scale calibration (``odometry.scale_calibration``, :class:`OnlineScale`): the
   scale estimated from the settled part of the track is applied to new odometry factors.
+- Gauss-Markov odometry error (``odometry.error_model: gauss_markov``): each frame also
+  gets the batch's unary term ``A(j)^-1 X(i) = V_i`` against the odometry dead-reckoned
+  from the motions as put in the graph; like the GPS bias chain, the newest frame's term
+  carries the chain-end weight at once and is replaced by the interior weight when the
+  next frame arrives. A new alignment segment inserts ``A(j+1)`` and its link.
 """
 
 from __future__ import annotations
@@ -43,7 +48,7 @@ from sequences.frames import between, compose, rot2, wrap_angle
 
 from .calibration import OnlineScale
 from .config import FusionConfig
-from .graph import FREE_SIGMA_RAD, FactorFactory, G, GpsEpoch, X
+from .graph import FREE_SIGMA_RAD, A, FactorFactory, G, GpsEpoch, X, vo_phi, vo_unary_sigmas
 from .inputs import DropLog, Measurements, interpolate_motion, odometry_from_rows
 
 #: Sigma (m) of the weak prior that keeps the first frame determinate before any absolute
@@ -95,6 +100,11 @@ class Tracker:
         )
         cal = cfg.odometry.scale_calibration
         self.scale = OnlineScale(cal) if (cal.enabled and cal.online) else None
+        # Gauss-Markov odometry chain: segment, its origin and the newest frame in the
+        # odometry's own frame, distance since the segment began, the newest unary term.
+        self._gm = cfg.odometry.error_model == "gauss_markov"
+        self._vo: dict | None = None
+        self._vo_last: dict | None = None
 
     # ------------------------------------------------------------------ frames and odometry
     @property
@@ -126,6 +136,8 @@ class Tracker:
             self._weak = {"pos": self._new_graph.size(), "index": None, "pose": pose0,
                           "released": False}  # fmt: skip
             self._new_graph.add(self._weak_prior(pose0))
+            if self._gm:
+                self._vo_node(0, t_s, pose0, None, True)
         else:
             if motion is None:
                 motion, cov, measured = self._integrate(self.t_frames[-1], t_s)
@@ -143,9 +155,56 @@ class Tracker:
             prev = self._pose_guess(i - 1)
             self._insert(X(i), compose(prev, motion), t_s)
             self._new_graph.add(self.ff.odometry(i - 1, motion, cov))
+            if self._gm:
+                self._vo_node(i, t_s, compose(prev, motion), motion, measured)
         self.t_frames.append(t_s)
         self._flush_gps(final=False)
         return i
+
+    def _vo_node(self, i: int, t_s: float, guess: np.ndarray, motion: np.ndarray | None,
+                 measured: bool) -> None:  # fmt: skip
+        """Frame ``i``'s unary term of the Gauss-Markov odometry chain (see the module
+        docstring); ``motion`` None for the first frame."""
+        gm = self.cfg.odometry.gauss_markov
+        vo = self._vo
+        if motion is None:
+            self._vo = vo = {"seg": 0, "origin": np.zeros(3), "V": np.zeros(3), "since": 0.0}
+            self._insert(A(0), guess, t_s)
+            phi_p = phi_y = None
+        else:
+            d = float(np.hypot(motion[0], motion[1]))
+            vo["V"] = compose(vo["V"], motion)
+            seg_m = gm.alignment_segment_m
+            if not measured or (seg_m is not None and vo["since"] + d >= seg_m):
+                j = vo["seg"]
+                if measured:  # a bridge (no odometry) leaves the segments unlinked
+                    self._new_graph.add(self.ff.alignment_link(j, between(vo["origin"], vo["V"])))
+                vo.update(seg=j + 1, origin=vo["V"].copy(), since=0.0)
+                self._insert(A(j + 1), guess, t_s)
+            else:
+                vo["since"] += d
+            phi_p, phi_y = (0.0, 0.0) if not measured else map(float, vo_phi(np.array(d), gm))
+            if self.fixed_lag_s:
+                self._new_stamps[A(vo["seg"])] = t_s - (self._t0 or 0.0)  # keep it alive
+        last = self._vo_last
+        w_pos = w_yaw = 1.0
+        if last is not None and phi_p is not None:
+            # The previous frame is no longer the chain's end: its weights drop by
+            # phi / (1 + phi) (replaced), the new end takes 1 / (1 + phi).
+            last["w_pos"] -= phi_p / (1.0 + phi_p)
+            last["w_yaw"] -= phi_y / (1.0 + phi_y)
+            if self._alive(self.t_frames[last["frame"]]):
+                self._replace(last, self._vo_factor(last))
+            w_pos, w_yaw = 1.0 / (1.0 + phi_p), 1.0 / (1.0 + phi_y)
+        entry = {"frame": i, "seg": vo["seg"], "V_local": between(vo["origin"], vo["V"]),
+                 "w_pos": w_pos, "w_yaw": w_yaw, "pos": self._new_graph.size(), "index": None}  # fmt: skip
+        self._new_graph.add(self._vo_factor(entry))
+        self._vo_last = entry
+
+    def _vo_factor(self, e: dict):
+        sigma = vo_unary_sigmas(np.array([e["w_pos"]]), np.array([e["w_yaw"]]),
+                                self.cfg.odometry.gauss_markov)[0]  # fmt: skip
+        return self.ff.vo_unary(e["frame"], e["seg"], e["V_local"], sigma)
 
     @staticmethod
     def _weak_prior(pose0: np.ndarray, position: bool = True):
@@ -498,7 +557,7 @@ class Tracker:
             and self._cv_last["pos"] >= 0
         ):
             self._cv_last["index"] = int(res.getNewFactorsIndices()[self._cv_last["pos"]])
-        for entry in (self._gps_unary, self._weak):
+        for entry in (self._gps_unary, self._weak, self._vo_last):
             if entry is not None and entry["index"] is None:
                 entry["index"] = int(res.getNewFactorsIndices()[entry["pos"]])
         self._new_graph = gtsam.NonlinearFactorGraph()

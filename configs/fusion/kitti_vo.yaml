@@ -39,3 +39,8 @@ odometry:
     window_m: 800.0
     settle_frames: 50
     sigma_long_m: [0.02, 0.02]
+  # Optional Gauss-Markov odometry error (docs/fusion.md): ORB-SLAM2 with loop closing stays
+  # within 1.2 m rms of one rigid alignment over the drive. Measured on 0027 and not adopted:
+  # batch 0.219 -> 0.223 m, filter 0.358 -> 0.364 m, iSAM2 step p99 several times higher.
+  error_model: random_walk
+  gauss_markov: {sigma_m: 0.8, sigma_yaw_rad: 1.0, correlation_m: 250.0}

@@ -54,8 +54,10 @@ def bench_rendering(quick: bool = False) -> dict:
     import subprocess
     import sys
 
-    # In a fresh process: the data-set benchmark forks workers, and a fork of a process in
-    # which torch and gtsam have started their thread pools can deadlock.
+    from sequences.synth.bench import bench_dataset
+
+    # Rendering in a fresh process, so its timing does not share the interpreter (threads,
+    # heap) of the sections before it.
     code = (
         "import json; from sequences.synth.bench import bench_ground_render, bench_mosaic; "
         "print(json.dumps([bench_ground_render(512, 160), bench_ground_render(1242, 375), "
@@ -64,11 +66,11 @@ def bench_rendering(quick: bool = False) -> dict:
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=1800)
     if res.returncode != 0:
         raise RuntimeError(f"rendering bench failed: {res.stderr.strip().splitlines()[-1:]}")
+    # The data-set writer forks workers; bench_dataset runs it in an interpreter of its own
+    # (a fork after OpenCV has started its thread pool deadlocks: see its docstring).
     return {
         "runs": json.loads(res.stdout.strip().splitlines()[-1]),
-        # sequences.synth.bench.bench_dataset (10,000 pairs in < 30 min) hung in its worker
-        # pool when called from here in this session; it is measured by its own command.
-        "dataset": "not measured by bench: run sequences.synth.bench.bench_dataset separately",
+        "dataset": bench_dataset(300 if quick else 1000),
     }
 
 

@@ -10,6 +10,8 @@ import argparse
 import json
 from pathlib import Path
 
+from sequences.errors import ConfigError
+
 
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--drive", type=Path, required=True, help="drive folder (KITTI raw layout)")
@@ -42,6 +44,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--latency-frames", type=int, default=None,
                    help="cross-view results arrive this many frames late")  # fmt: skip
+    p.add_argument("--frontend", choices=("crossview", "network"), default="crossview",
+                   help="cross-view results from crossview.csv (default), or from the network "
+                   "run in the loop on patches centred by iSAM2's prediction")  # fmt: skip
+    p.add_argument("--checkpoint", type=Path, default=None,
+                   help="network checkpoint for --frontend network (default checkpoints/cpu-small.pt)")  # fmt: skip
+    p.add_argument("--threads", type=int, default=None, help="torch threads (--frontend network)")
     p.set_defaults(func=cmd_track)
 
     p = sub.add_parser("compare", help="every method side by side: metrics.json, report.md, plots")
@@ -49,7 +57,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=cmd_compare)
 
 
-def _load(args):
+def _load(args, use_crossview: bool = True):
     from .config import load_fusion_config
     from .inputs import load_measurements
 
@@ -57,7 +65,7 @@ def _load(args):
     m = load_measurements(
         args.drive, cfg, sidecar_dir=args.sidecars, gps=args.gps, odometry=args.odometry,
         vo=args.vo, crossview=args.crossview, use_gps=not args.no_gps,
-        use_crossview=not args.no_crossview,
+        use_crossview=use_crossview and not args.no_crossview,
     )  # fmt: skip
     for line in m.drops.lines():
         print(f"left out / reported: {line}")
@@ -105,6 +113,10 @@ def cmd_track(args) -> int:
     from .metrics import build_metrics, write_metrics
     from .tracker import replay
 
+    if args.frontend == "network":
+        return _track_network(args)
+    if args.checkpoint is not None:
+        raise ConfigError("--checkpoint is for --frontend network (the network in the loop)")
     cfg, m = _load(args)
     args.out.mkdir(parents=True, exist_ok=True)
     tr = replay(m, cfg, latency_frames=args.latency_frames, fixed_lag_s=args.fixed_lag)
@@ -126,10 +138,65 @@ def cmd_track(args) -> int:
     return 0
 
 
+def _track_network(args) -> int:
+    """``satfuse track --frontend network``: the tracking loop, the network run on patches
+    centred by iSAM2's prediction of each frame. Same outputs as ``track``, plus the
+    network's rows (crossview_network.csv) and the frames it declined (declined.json)."""
+    import numpy as np
+
+    from sequences.io import atomic_write
+    from sequences.sidecars import crossview_rows_from_enu, write_crossview_csv
+    from sequences.tum import write_tum
+
+    from .endtoend import DEFAULT_CHECKPOINT
+    from .frontend import declined_lines, track_with_network
+    from .metrics import build_metrics, write_metrics
+
+    if args.fixed_lag is not None or args.latency_frames is not None:
+        raise ConfigError("--fixed-lag and --latency-frames apply to --frontend crossview only")
+    if args.crossview is not None:
+        raise ConfigError("--crossview is read by --frontend crossview only: the network makes "
+                          "the cross-view results in the loop")  # fmt: skip
+    ckpt = args.checkpoint or DEFAULT_CHECKPOINT
+    cfg, m = _load(args, use_crossview=False)
+    r = track_with_network(args.drive, ckpt, config=args.config, threads=args.threads,
+                           measurements=m, progress=True)  # fmt: skip
+    args.out.mkdir(parents=True, exist_ok=True)
+    write_tum(args.out / "fused_isam2.tum", m.t_s, r.filter_poses, m.datum)
+    ok = np.isfinite(r.final_poses).all(axis=1)
+    write_tum(args.out / "fused_isam2_final.tum", m.t_s[ok], r.final_poses[ok], m.datum)
+    write_crossview_csv(args.out / "crossview_network.csv", crossview_rows_from_enu(
+        m.t_s[r.cv_frame], r.cv_pose, r.cv_cov, r.cv_score, m.datum))  # fmt: skip
+    with atomic_write(args.out / "declined.json") as f:
+        json.dump({"checkpoint": str(ckpt), "frames": m.n_frames,
+                   "localized": int(r.cv_frame.size),
+                   "declined": [[int(i), why] for i, why in r.declined]}, f, indent=2)  # fmt: skip
+    _write_drops(args.out, m)
+    for line in r.drops.lines():
+        print(f"tracker left out: {line}")
+    p50, p99 = np.percentile(r.step_ms, [50, 99])
+    net = r.network_ms[np.isfinite(r.network_ms)]
+    print(f"tracked {m.n_frames} frames with the network in the loop: {r.cv_frame.size} results "
+          f"taken, {len(r.declined)} frames declined; network "
+          f"{np.median(net) if net.size else float('nan'):.0f} ms p50, update p50 {p50:.2f} ms, "
+          f"p99 {p99:.2f} ms -> {args.out / 'fused_isam2.tum'}")  # fmt: skip
+    for line in declined_lines(r.declined):
+        print(f"declined: {line}")
+    if m.truth is not None:
+        met = build_metrics(m.name, m.truth, {"fused_isam2": (r.filter_poses, r.filter_cov_xy)},
+                            r.step_ms, float("nan"), m.datum)  # fmt: skip
+        write_metrics(args.out / "metrics.json", met)
+        pe = met["methods"]["fused_isam2"]["position_error_m"]
+        print(
+            f"fused_isam2 (filtering, network in the loop) position error: median {pe['median']:.2f} m"
+        )
+    return 0
+
+
 def cmd_compare(args) -> int:
     from .compare import compare_methods, comparison_metrics, write_tum_files
     from .metrics import write_metrics
-    from .report import write_report
+    from .report import method_table, write_report
 
     cfg, m = _load(args)
     args.out.mkdir(parents=True, exist_ok=True)
@@ -139,13 +206,7 @@ def cmd_compare(args) -> int:
     write_tum_files(args.out, m, comp)
     _write_drops(args.out, m)
     report = write_report(args.out, m, comp, met)
-    print(
-        f"{'method':14s} {'median m':>9s} {'mean m':>8s} {'p95 m':>7s} {'yaw med deg':>12s} {'cov95':>6s}"
-    )
-    for name, v in met["methods"].items():
-        pe = v["position_error_m"]
-        cov = v.get("coverage_95")
-        print(f"{name:14s} {pe['median']:9.2f} {pe['mean']:8.2f} {pe['p95']:7.2f} "
-              f"{v['yaw_error_deg']['median']:12.2f} {'' if cov is None else f'{cov:6.3f}'}")  # fmt: skip
+    for line in method_table(met["methods"]):
+        print(line)
     print(f"-> {args.out / 'metrics.json'}, {report}")
     return 0

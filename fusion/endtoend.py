@@ -14,6 +14,7 @@ import hashlib
 import json
 import shutil
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -32,7 +33,11 @@ class DemoConfig(StrictModel):
     seed: int = 0
     frames: int = Field(600, gt=1)
     town: str = "urban"  # configs/synth preset
-    town_size_m: float = Field(500.0, gt=0)
+    town_size_m: float = Field(700.0, gt=0)
+    # How far a patch's prior may lie from the true pose (GPS error, the tracking loop's
+    # prediction error): the drive keeps the patch's half-diagonal plus this inside the map.
+    prior_slack_m: float = Field(15.0, ge=0)
+    town_seed_tries: int = Field(50, gt=0)
     camera_width_px: int = Field(512, gt=0)
     camera_height_px: int = Field(160, gt=0)
     gps: str = "consumer"
@@ -71,8 +76,70 @@ def _resolve(path: str) -> Path:
 # ----------------------------------------------------------------------------- stages
 
 
-def demo_drive(cfg: DemoConfig, cache: Path, progress: bool = True) -> Path:
-    """The demo's synthetic town and drive, rendered once and cached (atomic folder)."""
+def patch_reach_m(checkpoint: Path) -> float:
+    """How far the network's satellite patch reaches from its centre (its half-diagonal, the
+    patch being turned to any heading), from the checkpoint's model configuration."""
+    from flownet.checkpoint import load_checkpoint
+
+    mc = load_checkpoint(checkpoint)["cfg"].model
+    return float((mc.sat_size_px - 1) / 2 * mc.m_per_px * np.sqrt(2.0))
+
+
+@dataclass(frozen=True)
+class _Streets:
+    """What ``make_trajectory`` reads of a World (its road graph and seed), so that a town
+    seed's route can be tried without rendering the town's rasters."""
+
+    roads: object
+    seed: int
+
+
+def _route_clearance_m(T_w_veh: np.ndarray, size_m: tuple[float, float]) -> float:
+    """Least distance from the drive to the edge of its town (= the satellite mosaic, both
+    centred on the town's datum)."""
+    return float(min(size_m[0] / 2 - np.abs(T_w_veh[:, 0]).max(),
+                     size_m[1] / 2 - np.abs(T_w_veh[:, 1]).max()))  # fmt: skip
+
+
+def demo_town_seed(sim, first_seed: int, frames: int, clearance_m: float, tries: int) -> int:
+    """The first town seed from ``first_seed`` whose drive stays ``clearance_m`` inside the
+    town, so that no frame's patch reaches past the mosaic. Streets run to 12 m of a
+    synthetic town's edge and a drive is a random walk over them, so a larger town alone does
+    not keep a drive inside; trying the routes needs only the road graphs (milliseconds).
+    This mirrors ``simulate_drive``'s town (road graph from ``[seed, 2]``) and route
+    (``make_trajectory(..., seed=1)``); :func:`demo_drive` checks the rendered drive."""
+    from sequences.errors import ConfigError
+    from sequences.synth.drive import make_trajectory, start_time_ns
+    from sequences.synth.town import make_road_graph
+
+    best = -np.inf
+    for seed in range(first_seed, first_seed + tries):
+        roads = make_road_graph(sim.town, np.random.default_rng([seed, 2]))
+        traj = make_trajectory(_Streets(roads, seed), sim.drive, frames, seed=1,
+                               start_ns=start_time_ns(sim.drive))  # fmt: skip
+        c = _route_clearance_m(traj.T_w_veh, sim.town.size_m)
+        if c >= clearance_m:
+            return seed
+        best = max(best, c)
+    raise ConfigError(
+        f"no town seed in {first_seed}..{first_seed + tries - 1} keeps a {frames}-frame drive "
+        f"{clearance_m:.0f} m inside a {sim.town.size_m[0]:.0f} m town (best {best:.0f} m): "
+        "use a larger town_size_m or fewer frames"
+    )
+
+
+def demo_drive(
+    cfg: DemoConfig, cache: Path, progress: bool = True, checkpoint: Path | None = None
+) -> Path:
+    """The demo's synthetic town and drive, rendered once and cached (atomic folder).
+
+    The drive keeps the network's patch (``checkpoint``'s, default the demo's) plus
+    ``prior_slack_m`` inside the satellite mosaic, so no frame is declined for a patch off
+    the map.
+    """
+    from sequences.errors import ConfigError
+    from sequences.kitti_raw import open_drive
+    from sequences.satmap import read_georef
     from sequences.synth.config import load_simulate_config
     from sequences.synth.simulate import simulate_drive
 
@@ -85,14 +152,27 @@ def demo_drive(cfg: DemoConfig, cache: Path, progress: bool = True) -> Path:
                        "height_px": cfg.camera_height_px},
         }
     )  # fmt: skip
+    clearance_m = round(
+        patch_reach_m(checkpoint or _resolve(cfg.checkpoint)) + cfg.prior_slack_m, 1
+    )
     key = hashlib.sha256(
-        json.dumps([sim.model_dump(mode="json"), cfg.seed, cfg.frames], sort_keys=True).encode()
+        json.dumps(
+            [sim.model_dump(mode="json"), cfg.seed, cfg.frames, clearance_m], sort_keys=True
+        ).encode()  # fmt: skip
     ).hexdigest()[:12]
     root = cache / f"drive-{key}"
     found = sorted(root.glob("*/*_drive_*_sync"))
     if found and (found[0] / "oxts" / "timestamps.txt").is_file():
         return found[0]
-    return simulate_drive(root, sim, cfg.seed, cfg.frames, show_progress=progress)
+    seed = demo_town_seed(sim, cfg.seed, cfg.frames, clearance_m, cfg.town_seed_tries)
+    path = simulate_drive(root, sim, seed, cfg.frames, show_progress=progress)
+    # The check on the written drive: its truth in the mosaic's ENU (the town's datum).
+    town_datum = read_georef(path / "satellite" / "mosaic.json").datum
+    got = _route_clearance_m(open_drive(path).poses_enu(town_datum), sim.town.size_m)
+    if got < clearance_m - 0.5:
+        raise ConfigError(f"{path}: the rendered drive comes {got:.1f} m from the town's edge, "
+                          f"not the {clearance_m:.1f} m its route promised (simulate_drive changed?)")  # fmt: skip
+    return path
 
 
 def demo_sensors(cfg: DemoConfig, drive_path: Path, side: Path) -> None:
@@ -120,22 +200,6 @@ def demo_sensors(cfg: DemoConfig, drive_path: Path, side: Path) -> None:
     write_gps_csv(side / "gps.csv", gps.fixes)
 
 
-def _table(metrics: dict, extra_rows: dict[str, dict] | None = None) -> list[str]:
-    rows = dict(metrics["methods"])
-    rows.update(extra_rows or {})
-    head = f"{'method':22s} {'median m':>9s} {'mean m':>8s} {'p95 m':>7s} {'lat R@1m':>9s} {'lon R@1m':>9s} {'yaw med deg':>12s} {'cov95':>6s}"
-    out = [head, "-" * len(head)]
-    for name, v in rows.items():
-        pe = v["position_error_m"]
-        cov = v.get("coverage_95")
-        out.append(
-            f"{name:22s} {pe['median']:9.2f} {pe['mean']:8.2f} {pe['p95']:7.2f} "
-            f"{v['lateral_recall']['1m']:9.2f} {v['longitudinal_recall']['1m']:9.2f} "
-            f"{v['yaw_error_deg']['median']:12.2f} {'' if cov is None else f'{cov:6.3f}'}"
-        )
-    return out
-
-
 def run_demo(out: Path, cfg: DemoConfig, cache: Path, progress: bool = True, log=print) -> dict:
     """The embedded default end to end; returns a summary dict (also written as demo.json)."""
     from sequences.io import atomic_write
@@ -145,7 +209,7 @@ def run_demo(out: Path, cfg: DemoConfig, cache: Path, progress: bool = True, log
     from .frontend import localize, track_with_network
     from .inputs import load_measurements
     from .metrics import build_metrics, write_metrics
-    from .report import write_report
+    from .report import method_table, write_report
 
     t_start = time.perf_counter()
     ckpt = _resolve(cfg.checkpoint)
@@ -156,7 +220,7 @@ def run_demo(out: Path, cfg: DemoConfig, cache: Path, progress: bool = True, log
     timings: dict[str, float] = {}
 
     t = time.perf_counter()
-    drive = demo_drive(cfg, cache, progress)
+    drive = demo_drive(cfg, cache, progress, checkpoint=ckpt)
     timings["drive_s"] = time.perf_counter() - t
     log(f"[1/5] synthetic drive   {drive}  ({timings['drive_s']:.1f} s)")
 
@@ -223,7 +287,7 @@ def run_demo(out: Path, cfg: DemoConfig, cache: Path, progress: bool = True, log
     report = write_report(out, m, comp, metrics)
     _append_demo_section(report, cfg, meta, loop_summary, metrics, timings)
     timings["total_s"] = time.perf_counter() - t_start
-    table = _table(metrics, loop_rows)
+    table = method_table({**metrics["methods"], **loop_rows})
     summary = {"out": str(out), "drive": str(drive), "timings_s": timings, "table": table}
     with atomic_write(out / "demo.json") as f:
         json.dump(summary, f, indent=2)
@@ -341,7 +405,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def cmd_localize(args) -> int:
-    from .frontend import localize
+    from .frontend import declined_lines, localize
 
     side = args.sidecars or args.drive
     out = args.out or Path(side) / "crossview.csv"
@@ -350,13 +414,8 @@ def cmd_localize(args) -> int:
     print(f"prior          {res.prior_description}")
     print(f"localized      {res.rows_written} of {res.frames} frames in {res.seconds:.1f} s "
           f"({res.frames / max(res.seconds, 1e-9):.1f} frames/s) -> {out}")  # fmt: skip
-    if res.declined:
-        reasons: dict[str, list[int]] = {}
-        for i, why in res.declined:
-            reasons.setdefault(why, []).append(i)
-        for why, frames in reasons.items():
-            shown = ", ".join(str(i) for i in frames[:10]) + (" ..." if len(frames) > 10 else "")
-            print(f"declined       {len(frames)} frames: {why} (frames {shown})")
+    for line in declined_lines(res.declined):
+        print(f"declined       {line}")
     return 0
 
 

@@ -175,18 +175,19 @@ class NetworkFrontEnd:
     def __init__(self, checkpoint: Path, drive: KittiDrive, threads: int | None = None):
         from flownet.inference import load_model
 
+        # The cheap checks first, so bad input is reported before the model is loaded.
         if not Path(checkpoint).is_file():
             raise InputError(checkpoint, "checkpoint does not exist")
-        self.model = load_model(checkpoint, threads=threads)
+        if not drive.has_images:
+            raise InputError(drive.path, "drive has no image_02 frames for the network")
+        if drive.calib is None:
+            raise InputError(drive.path, "no calib_cam_to_cam.txt beside the drive: K is unknown")
+        self.model = load_model(checkpoint, threads=threads)  # CheckpointError: one line
         cfg = self.model.cfg
         self.ground_wh = (int(cfg.ground_width_px), int(cfg.ground_height_px))
         self.sat_px = int(cfg.sat_size_px)
         self.m_per_px = float(cfg.m_per_px)
         self.drive = drive
-        if drive.calib is None:
-            raise InputError(drive.path, "no calib_cam_to_cam.txt beside the drive: K is unknown")
-        if not drive.has_images:
-            raise InputError(drive.path, "drive has no image_02 frames for the network")
         self.rig = drive.rig
         self.source = satellite_source(drive, self.m_per_px)
 
@@ -329,6 +330,15 @@ class NetworkTrackResult:
     declined: list[tuple[int, str]]
     network_ms: np.ndarray
     step_ms: np.ndarray
+    final_poses: np.ndarray | None = None  # (N, 3) estimate at the end of the drive
+    #: the network's results handed to the graph: frame index, (K, 3) ENU pose of the drive's
+    #: reference point, (K, 3, 3) covariance (east, north, yaw), (K,) score
+    cv_frame: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
+    cv_pose: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    cv_cov: np.ndarray = field(default_factory=lambda: np.zeros((0, 3, 3)))
+    cv_score: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    drops: object = None  # the tracker's DropLog (results its gate refused)
+    datum: Datum | None = None
 
 
 def track_with_network(
@@ -341,6 +351,7 @@ def track_with_network(
     progress: bool = True,
     max_prior_sigma_m: float = 10.0,
     max_prior_yaw_sigma_deg: float = 5.0,
+    measurements=None,
 ) -> NetworkTrackResult:
     """The tracking loop: iSAM2's prediction of each new frame (the previous estimate carried
     forward by odometry, with the GPS so far) sets the centre and heading of the patch given
@@ -350,6 +361,9 @@ def track_with_network(
     or ``max_prior_yaw_sigma_deg``: the network was trained on +-20 m and +-10 deg) is not
     given to the network; the frame is declined with that reason. At the start of a drive
     this waits for GPS and odometry to fix the heading.
+
+    ``measurements`` (``fusion.inputs.load_measurements`` without cross-view rows) replaces
+    the GPS and odometry read from ``sidecar_dir``.
     """
     from tqdm import tqdm
 
@@ -358,9 +372,11 @@ def track_with_network(
     from .tracker import MeasurementFeed, Tracker
 
     drive = open_drive(drive_path)
-    fe = NetworkFrontEnd(checkpoint, drive, threads=threads)
     cfg = load_fusion_config(config)
-    m = load_measurements(drive_path, cfg, sidecar_dir=sidecar_dir, use_crossview=False)
+    m = measurements
+    if m is None:
+        m = load_measurements(drive_path, cfg, sidecar_dir=sidecar_dir, use_crossview=False)
+    fe = NetworkFrontEnd(checkpoint, drive, threads=threads)
     datum = m.datum
     tr = Tracker(cfg)
     n = m.n_frames
@@ -371,6 +387,7 @@ def track_with_network(
     net_ms = np.full(n, np.nan)
     step_ms = np.zeros(n)
     declined: list[tuple[int, str]] = []
+    rows: list[tuple[int, np.ndarray, np.ndarray, float]] = []
     feed = MeasurementFeed(tr, m)
     for i in tqdm(range(n), desc="track (network)", unit="frame", disable=not progress):
         feed.frame(i)
@@ -392,8 +409,30 @@ def track_with_network(
             if isinstance(r, str):
                 declined.append((i, r))
             else:
+                rows.append((i, r[0], r[1], r[2]))
                 tr.add_crossview(m.t_s[i], r[0], crossview_graph_cov(r[1], cfg))
                 step_ms[i] += tr.update()
         pose, cov = tr.estimate(i, covariance=True)
         filt[i], fcov[i] = pose, cov[:2, :2]
-    return NetworkTrackResult(filt, fcov, priors, prior_sig, declined, net_ms, step_ms)
+    feed.finish()  # the GPS fixes after the last frame, then the final estimate
+    tr.update(final=True)
+    k = len(rows)
+    return NetworkTrackResult(
+        filt, fcov, priors, prior_sig, declined, net_ms, step_ms, tr.trajectory(),
+        np.array([r[0] for r in rows], int), np.array([r[1] for r in rows]).reshape(k, 3),
+        np.array([r[2] for r in rows]).reshape(k, 3, 3), np.array([r[3] for r in rows]),
+        tr.drops, datum,
+    )  # fmt: skip
+
+
+def declined_lines(declined: list[tuple[int, str]], shown: int = 10) -> list[str]:
+    """The declined frames grouped by reason (its text before any parenthesised detail), one
+    line each (for the CLI)."""
+    reasons: dict[str, list[int]] = {}
+    for i, why in declined:
+        reasons.setdefault(why.split(" (")[0], []).append(i)
+    out = []
+    for why, frames in reasons.items():
+        first = ", ".join(str(i) for i in frames[:shown]) + (" ..." if len(frames) > shown else "")
+        out.append(f"{len(frames)} frames: {why} (frames {first})")
+    return out

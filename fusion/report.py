@@ -18,6 +18,59 @@ COLORS = {
 }  # fmt: skip
 
 
+# ----------------------------------------------------------------------------- tables
+
+#: Every column a comparison table can show: header -> (value of a method's metrics, decimals).
+COLUMNS: dict[str, tuple] = {
+    "median m": (lambda v: v["position_error_m"]["median"], 2),
+    "mean m": (lambda v: v["position_error_m"]["mean"], 2),
+    "RMSE m": (lambda v: v["position_error_m"]["rmse"], 2),
+    "p95 m": (lambda v: v["position_error_m"]["p95"], 2),
+    "lat med m": (lambda v: v["lateral_error_m"]["median"], 2),
+    "lon med m": (lambda v: v["longitudinal_error_m"]["median"], 2),
+    "lat R@1m": (lambda v: v["lateral_recall"]["1m"], 2),
+    "lon R@1m": (lambda v: v["longitudinal_recall"]["1m"], 2),
+    "yaw med deg": (lambda v: v["yaw_error_deg"]["median"], 2),
+    "yaw R@1deg": (lambda v: v["yaw_recall"]["1deg"], 2),
+    "cov95": (lambda v: v.get("coverage_95"), 3),
+}
+#: The printed tables (``satfuse demo``, ``satfuse compare``) and report.md's.
+TEXT_COLUMNS = ("median m", "mean m", "p95 m", "lat R@1m", "lon R@1m", "yaw med deg", "cov95")
+REPORT_COLUMNS = ("median m", "mean m", "RMSE m", "p95 m", "lat med m", "lon med m", "lat R@1m",
+                  "lon R@1m", "yaw med deg", "yaw R@1deg", "cov95")  # fmt: skip
+
+
+def method_table(
+    methods: dict[str, dict], columns: tuple[str, ...] = TEXT_COLUMNS, markdown: bool = False
+) -> list[str]:
+    """One row per method of :func:`fusion.metrics.build_metrics`' ``methods``: aligned text
+    (header, rule, rows) or a Markdown table. A value a method lacks (coverage without a
+    covariance) is left blank, or ``-`` in Markdown."""
+    cells = []
+    for name, v in methods.items():
+        row = [name]
+        for col in columns:
+            get, dec = COLUMNS[col]
+            x = get(v)
+            row.append(("-" if markdown else "") if x is None else f"{x:.{dec}f}")
+        cells.append(row)
+    head = ["method", *columns]
+    if markdown:
+        return ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)] + [
+            "| " + " | ".join(r) + " |" for r in cells
+        ]
+    w0 = max([22] + [len(r[0]) for r in cells])
+    widths = [max(len(c), 6) + 1 for c in columns]
+
+    def line(r: list[str]) -> str:
+        return " ".join(
+            [f"{r[0]:{w0}s}"] + [f"{c:>{w}s}" for c, w in zip(r[1:], widths, strict=True)]
+        )
+
+    top = line(head)
+    return [top, "-" * len(top)] + [line(r) for r in cells]
+
+
 def _plt():
     import matplotlib
 
@@ -53,9 +106,16 @@ def plot_trajectories(out: Path, m: Measurements, comp: Comparison) -> Path:
     return _save(fig, out / "trajectories.png")
 
 
-def _satellite_background(ax, m: Measurements) -> None:
-    """Draw the drive's ``satellite/mosaic.png`` under the tracks where one exists and its
-    georeference shares the drive's datum (else the plot goes without it)."""
+def _satellite_background(ax, m: Measurements, margin_m: float = 60.0, max_px: int = 1600) -> None:
+    """Draw the drive's ``satellite/mosaic.png`` under the tracks where one exists.
+
+    The mosaic is georeferenced about its own datum (a synthetic town's centre), the
+    tracks about the drive's (its first OXTS fix): the raster's corners are moved into the
+    drive's ENU through geodetic coordinates. The two tangent planes differ by a rotation of
+    about 1e-5 rad per 100 m between the datums, far below a pixel across a town, so the
+    raster stays axis-aligned. Only the part around the tracks is drawn, decimated to at
+    most ``max_px`` pixels a side.
+    """
     if m.drive_path is None:
         return
     folder = Path(m.drive_path) / "satellite"
@@ -64,14 +124,35 @@ def _satellite_background(ax, m: Measurements) -> None:
         return
     from PIL import Image
 
+    from sequences.frames import poses_between_datums
     from sequences.satmap import read_georef
 
-    georef = read_georef(js)
-    if georef.datum != m.datum:
+    geo = read_georef(js)
+    e0, e1, n0, n1 = geo.extent_enu()
+    (E0, N1, _), (E1, N0, _) = poses_between_datums(
+        np.array([[e0, n1, 0.0], [e1, n0, 0.0]]), geo.datum, m.datum
+    )
+    px_e = (E1 - E0) / geo.width_px  # metres per pixel in the drive's ENU
+    px_n = (N1 - N0) / geo.height_px
+    track = m.truth if m.truth is not None else np.column_stack([m.gps_xy, np.zeros(len(m.gps_xy))])
+    track = track[np.isfinite(track).all(axis=1)]
+    if track.size == 0:
         return
-    img = np.asarray(Image.open(png).convert("RGB"))
-    e0, e1, n0, n1 = georef.extent_enu()
-    ax.imshow(img, extent=(e0, e1, n0, n1), origin="upper", alpha=0.8)
+    lo = track[:, :2].min(axis=0) - margin_m
+    hi = track[:, :2].max(axis=0) + margin_m
+    c0 = int(np.clip(np.floor((lo[0] - E0) / px_e), 0, geo.width_px))
+    c1 = int(np.clip(np.ceil((hi[0] - E0) / px_e), 0, geo.width_px))
+    r0 = int(np.clip(np.floor((N1 - hi[1]) / px_n), 0, geo.height_px))
+    r1 = int(np.clip(np.ceil((N1 - lo[1]) / px_n), 0, geo.height_px))
+    if c1 <= c0 or r1 <= r0:
+        return  # the tracks lie off the mosaic
+    step = max(1, int(np.ceil(max(c1 - c0, r1 - r0) / max_px)))
+    c1 = c0 + (c1 - c0) // step * step  # whole decimated pixels, so the extent stays exact
+    r1 = r0 + (r1 - r0) // step * step
+    with Image.open(png) as im:
+        img = np.asarray(im.convert("RGB").crop((c0, r0, c1, r1)))[::step, ::step]
+    extent = (E0 + c0 * px_e, E0 + c1 * px_e, N1 - r1 * px_n, N1 - r0 * px_n)
+    ax.imshow(img, extent=extent, origin="upper", alpha=0.8, zorder=0)
 
 
 def plot_errors_vs_time(out: Path, m: Measurements, comp: Comparison) -> Path:
@@ -150,20 +231,8 @@ def write_report(out: Path, m: Measurements, comp: Comparison, metrics: dict) ->
         f"{m.datum.lat_deg:.7f}, {m.datum.lon_deg:.7f}, {m.datum.alt_m:.2f} m. Errors are absolute "
         "(ENU, no trajectory alignment); lateral/longitudinal in the true vehicle frame.",
         "",
-        "| method | median m | mean m | RMSE m | p95 m | lat med m | lon med m | lat R@1m | lon R@1m "
-        "| yaw med deg | yaw R@1deg | coverage 95 |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        *method_table(metrics["methods"], REPORT_COLUMNS, markdown=True),
     ]
-    for name, v in metrics["methods"].items():
-        pe = v["position_error_m"]
-        cov = v.get("coverage_95")
-        lines.append(
-            f"| {name} | {pe['median']:.2f} | {pe['mean']:.2f} | {pe['rmse']:.2f} | {pe['p95']:.2f} "
-            f"| {v['lateral_error_m']['median']:.2f} | {v['longitudinal_error_m']['median']:.2f} "
-            f"| {v['lateral_recall']['1m']:.2f} | {v['longitudinal_recall']['1m']:.2f} "
-            f"| {v['yaw_error_deg']['median']:.2f} | {v['yaw_recall']['1deg']:.2f} "
-            f"| {'-' if cov is None else f'{cov:.3f}'} |"
-        )
     tm = metrics["timing"]
     lines += [
         "",

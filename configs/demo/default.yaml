@@ -14,7 +14,7 @@ camera_width_px: 512
 camera_height_px: 160
 gps: consumer
 odometry: wheel
-fusion: default
+fusion: network
 checkpoint: checkpoints/cpu-small.pt
 batch_size: 8
 threads: 2

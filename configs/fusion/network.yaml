@@ -1,0 +1,41 @@
+# Fusion preset for the network front end (`satfuse demo`, `track --frontend network`): the
+# default preset with the cross-view error correlation measured for the shipped network.
+name: default
+crossview:
+  kernel: cauchy
+  kernel_threshold: 2.5
+  cov_scale: 1.0
+  min_score: 0.0
+  # Measured on a calibration drive (demo preset, seed 1: another town than the demo's seed 0):
+  # the network's lateral/longitudinal errors fall to 1/e of their autocorrelation after 8 and
+  # 12 frames at 10 Hz (neighbouring frames see nearly the same scene), not the 0.5 s of the
+  # simulated front end.
+  error_correlation_s: 1.0
+  frame_match_max_dt_s: 0.02
+gps:
+  kernel: huber
+  kernel_threshold: 3.0
+  default_sigma_m: 3.0
+  attach_max_dt_s: 0.15
+  max_speed_mps: 60.0
+  dropout_gap_s: 3.0
+  bias: {enabled: true, tau_s: 60.0, variance_fraction: 0.5}
+# Wheel odometry is off by its tyre-radius error (about 1 %): the distance scale is
+# calibrated from the estimated trajectory (fusion/calibration.py), after which the
+# along-track sigma no longer has to cover it (measured on drive 0027 with the simulated
+# wheel preset, scale 0.994: fused median 0.32 -> 0.26 m, online 0.49 -> 0.44 m).
+odometry:
+  sigma_long_m: [0.02, 0.05]
+  sigma_lat_m: [0.01, 0.04]
+  sigma_yaw_rad: [0.001, 0.003, 0.02]
+  T_body_sensor: [0.0, 0.0, 0.0]
+  scale_calibration:
+    enabled: true
+    window_m: 800.0
+    settle_frames: 50
+    sigma_long_m: [0.02, 0.02]
+isam2:
+  relinearize_threshold: 0.05
+  relinearize_skip: 1
+  partial_relinearization_check: true  # look for relinearization only where an update touches
+  crossview_latency_frames: 0

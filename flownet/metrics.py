@@ -51,21 +51,7 @@ def summary_table(errors: dict[str, np.ndarray]) -> dict[str, float]:
 
 def format_table(rows: dict[str, dict[str, float]]) -> str:
     """A markdown table, one row per method/split."""
-    cols = [
-        ("location_mean_m", "mean m"),
-        ("location_median_m", "median m"),
-        ("lateral_recall_1m_pct", "lat@1"),
-        ("lateral_recall_3m_pct", "lat@3"),
-        ("lateral_recall_5m_pct", "lat@5"),
-        ("longitudinal_recall_1m_pct", "lon@1"),
-        ("longitudinal_recall_3m_pct", "lon@3"),
-        ("longitudinal_recall_5m_pct", "lon@5"),
-        ("yaw_mean_deg", "yaw mean"),
-        ("yaw_median_deg", "yaw median"),
-        ("yaw_recall_1deg_pct", "yaw@1"),
-        ("yaw_recall_3deg_pct", "yaw@3"),
-        ("yaw_recall_5deg_pct", "yaw@5"),
-    ]
+    cols = RECALL_COLUMNS
     head = "| method | frames | " + " | ".join(c[1] for c in cols) + " |"
     sep = "|" + "---|" * (len(cols) + 2)
     lines = [head, sep]

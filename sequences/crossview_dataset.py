@@ -150,7 +150,21 @@ def _imread_rgb(path: Path) -> np.ndarray:
     return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
 
 
-class CrossViewDataset(Dataset):
+class _PriorKnobs:
+    """The two knobs training turns on every data set of pairs."""
+
+    def set_epoch(self, epoch: int) -> None:
+        """Train priors are a function of (seed, epoch, index): call once per epoch."""
+        self.epoch = int(epoch)
+
+    def set_noise_scale(self, scale: float) -> None:
+        """Curriculum: train noise fractions are multiplied by ``scale`` (0 = no offset)."""
+        if not scale >= 0:
+            raise ValueError(f"noise scale must be >= 0, got {scale}")
+        self.noise_scale = float(scale)
+
+
+class CrossViewDataset(_PriorKnobs, Dataset):
     """Ground image + satellite patch around a noisy prior + the true offset.
 
     Args:
@@ -255,16 +269,6 @@ class CrossViewDataset(Dataset):
         self.split_path = split_path
 
     # ------------------------------------------------------------------ knobs
-    def set_epoch(self, epoch: int) -> None:
-        """Train priors are a function of (seed, epoch, index): call once per epoch."""
-        self.epoch = int(epoch)
-
-    def set_noise_scale(self, scale: float) -> None:
-        """Curriculum: train noise fractions are multiplied by ``scale`` (0 = no offset)."""
-        if not scale >= 0:
-            raise ValueError(f"noise scale must be >= 0, got {scale}")
-        self.noise_scale = float(scale)
-
     def __len__(self) -> int:
         return len(self.rows)
 
@@ -396,7 +400,7 @@ def _tile_georef(img: np.ndarray, m_per_px: float, datum: Datum | None = None) -
                   m_per_px, w, h)  # fmt: skip
 
 
-class _ReaderDataset(Dataset):
+class _ReaderDataset(_PriorKnobs, Dataset):
     """Common knobs of the datasets over the readers (same item keys as CrossViewDataset)."""
 
     camera_model = "pinhole"
@@ -410,14 +414,6 @@ class _ReaderDataset(Dataset):
         if not self.m_per_px > 0:
             raise InputError(self.source, f"m_per_px must be positive, got {self.m_per_px}")
         self.seed, self.epoch, self.noise_scale = int(seed), int(epoch), float(noise_scale)
-
-    def set_epoch(self, epoch: int) -> None:
-        self.epoch = int(epoch)
-
-    def set_noise_scale(self, scale: float) -> None:
-        if not scale >= 0:
-            raise ValueError(f"noise scale must be >= 0, got {scale}")
-        self.noise_scale = float(scale)
 
     def _check_index(self, index: int) -> None:
         if not 0 <= index < len(self):

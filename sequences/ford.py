@@ -51,6 +51,7 @@ import yaml
 from .errors import InputError
 from .frames import Datum, compose, geodetic_to_enu, heading_local_to_datum, wrap_angle
 from .highlyaccurate import NoiseRanges, offset_from_noise
+from .io import text_rows
 
 __all__ = [
     "FORD_IMAGE_SIZE_WH",
@@ -170,14 +171,9 @@ class FordRow:
 def read_pose_file(path: str | Path, test: bool) -> list[FordRow]:
     """Parse ``grd_sat_quaternion_latlon[_test].txt`` (9 columns, 12 with ``test``)."""
     path = Path(path)
-    if not path.is_file():
-        raise InputError(path, "pose file is missing")
     want = 12 if test else 9
     rows: list[FordRow] = []
-    for i, raw in enumerate(path.read_text().splitlines(), start=1):
-        cols = raw.split()
-        if not cols:
-            continue
+    for i, cols in text_rows(path, "pose file"):
         if len(cols) != want:
             raise InputError(
                 path,

@@ -21,7 +21,7 @@ import numpy as np
 
 from .errors import InputError
 from .frames import compose, inverse, rot2
-from .io import atomic_write
+from .io import atomic_write, text_rows
 
 
 @dataclass(frozen=True)
@@ -49,13 +49,8 @@ class SplitRow:
 
 def read_split_file(path: str | Path) -> list[SplitRow]:
     path = Path(path)
-    if not path.is_file():
-        raise InputError(path, "split file is missing")
     rows: list[SplitRow] = []
-    for i, line in enumerate(path.read_text().splitlines(), start=1):
-        parts = line.split()
-        if not parts:
-            continue
+    for i, parts in text_rows(path, "split file"):
         if len(parts) not in (1, 4):
             raise InputError(path, f"expected 1 or 4 columns, found {len(parts)}", i)
         rel = parts[0].split("/")

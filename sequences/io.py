@@ -15,6 +15,8 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import IO
 
+from .errors import InputError
+
 
 def _umask() -> int:
     mask = os.umask(0)
@@ -74,3 +76,15 @@ def atomic_dir(path: str | Path, overwrite: bool = False) -> Iterator[Path]:
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+
+
+def text_rows(path: str | Path, what: str) -> Iterator[tuple[int, list[str]]]:
+    """``(line number, whitespace-split columns)`` of each non-blank line of a text table; one
+    clear line (``InputError``) when the file is missing, ``what`` naming it."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(path, f"{what} is missing")
+    for i, raw in enumerate(path.read_text().splitlines(), start=1):
+        cols = raw.split()
+        if cols:
+            yield i, cols

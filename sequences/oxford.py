@@ -45,6 +45,7 @@ import numpy as np
 
 from .errors import InputError
 from .frames import Datum, geodetic_to_enu, heading_local_to_datum, wrap_angle
+from .io import text_rows
 from .satmap import GeoRef
 
 __all__ = [
@@ -231,13 +232,8 @@ class OxfordRow:
 
 def read_split_file(path: str | Path) -> list[OxfordRow]:
     path = Path(path)
-    if not path.is_file():
-        raise InputError(path, "split file is missing")
     rows = []
-    for i, raw in enumerate(path.read_text().splitlines(), start=1):
-        cols = raw.split()
-        if not cols:
-            continue
+    for i, cols in text_rows(path, "split file"):
         if len(cols) != 4:
             raise InputError(
                 path, f"expected 4 columns (ground sat easting northing), found {len(cols)}", i

@@ -63,6 +63,7 @@ import numpy as np
 
 from .errors import InputError
 from .frames import Datum, enu_to_geodetic, wrap_angle
+from .io import text_rows
 
 __all__ = [
     "CITIES",
@@ -218,13 +219,8 @@ def read_label_file(
     """Parse a VIGOR label file. Every row must have 13 columns; the positive must lie inside
     the 640 px tile; with ``satellite_names`` every reference must be listed there."""
     path = Path(path)
-    if not path.is_file():
-        raise InputError(path, "label file is missing")
     labels: list[VigorLabel] = []
-    for i, raw in enumerate(path.read_text().splitlines(), start=1):
-        cols = raw.split()
-        if not cols:
-            continue
+    for i, cols in text_rows(path, "label file"):
         if len(cols) != _N_COLUMNS:
             raise InputError(
                 path,

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from sequences.frames import wrap_angle
 from sequences.io import atomic_write
 
 from .config import FlownetConfig
@@ -62,12 +63,9 @@ def heading_search(model, ground, K, camera_height_m, satellite, n_hypotheses: i
     poses, covs, neffs, scores, valids = [], [], [], [], []
     for r in rolls:
         out = model(torch.roll(ground, r, dims=-1), K, camera_height_m, satellite, iters=iters)
-        pose = out["pose"].detach().to(torch.float64).clone()
-        pose[:, 2] = torch.atan2(
-            torch.sin(pose[:, 2] - float(roll_to_yaw_rad(r, W))),
-            torch.cos(pose[:, 2] - float(roll_to_yaw_rad(r, W))),
-        )
-        poses.append(pose.numpy())
+        pose = out["pose"].detach().to(torch.float64).numpy().copy()
+        pose[:, 2] = wrap_angle(pose[:, 2] - roll_to_yaw_rad(r, W))
+        poses.append(pose)
         covs.append(out["cov_raw"].numpy())
         neffs.append(out["n_eff"].numpy())
         scores.append(np.asarray(frame_scores(out), float))

@@ -368,27 +368,12 @@ class CrossViewDataset(_PriorKnobs, Dataset):
             T_w_cam = np.array([T_w_cam[0], T_w_cam[1], wrap_angle(T_w_cam[2] + dyaw)])
             return make_item(ground, np.eye(3), self.camera_height_m, sat, self.m_per_px,
                              T_w_prior, T_w_cam, frac, index, rotation_deg=rot)  # fmt: skip
-        T_prior_cam = between(T_w_prior, T_w_cam)
         calib = info.drive.calib
         if calib is None:
             raise InputError(info.drive.path, "no calib_cam_to_cam.txt beside the drive")
         ground, K = prepare_ground(info.drive.image(row.frame), calib, self.ground_size_wh)
-        return {
-            "ground": torch.from_numpy(
-                np.ascontiguousarray(ground.transpose(2, 0, 1), np.float32) / 255.0
-            ),
-            "K": torch.from_numpy(K.astype(np.float32)),
-            "camera_height_m": torch.tensor(self.camera_height_m, dtype=torch.float32),
-            "satellite": torch.from_numpy(
-                np.ascontiguousarray(sat.transpose(2, 0, 1), np.float32) / 255.0
-            ),
-            "m_per_px": torch.tensor(self.m_per_px, dtype=torch.float32),
-            "T_prior_cam": torch.from_numpy(T_prior_cam.astype(np.float32)),
-            "T_w_prior": torch.from_numpy(np.asarray(T_w_prior, np.float64)),
-            "T_w_cam": torch.from_numpy(np.asarray(T_w_cam, np.float64)),
-            "noise_frac": torch.from_numpy(frac.astype(np.float32)),
-            "index": int(index),
-        }
+        return make_item(ground, K, self.camera_height_m, sat, self.m_per_px, T_w_prior, T_w_cam,
+                         frac, index)  # fmt: skip
 
 
 # ---------------------------------------------------------------------- the paper's other sets

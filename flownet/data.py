@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from torch.utils.data import ConcatDataset
 
 from sequences.errors import InputError
 
@@ -20,30 +21,27 @@ SYNTHETIC_FRAMES = {"train": 1_000_000, "val": 256, "test1": 512, "test2": 512}
 KEYS_FLOAT = ("ground", "K", "camera_height_m", "satellite", "m_per_px", "T_prior_cam")
 
 
-class ConcatSplits:
-    """The train splits of several data sets as one (indices run through them in order)."""
+class ConcatSplits(ConcatDataset):
+    """The train splits of several data sets as one (indices run through them in order; the
+    item's ``index`` is its index in the union), with the training knobs passed to each."""
 
-    def __init__(self, parts: list):
-        self.parts = parts
-        self.offsets = np.cumsum([0] + [len(p) for p in parts])
-
-    def __len__(self) -> int:
-        return int(self.offsets[-1])
+    @property
+    def parts(self) -> list:
+        return self.datasets
 
     def __getitem__(self, index: int) -> dict:
         if not 0 <= index < len(self):
             raise IndexError(index)
-        k = int(np.searchsorted(self.offsets, index, side="right")) - 1
-        item = self.parts[k][index - int(self.offsets[k])]
+        item = super().__getitem__(index)
         item["index"] = int(index)
         return item
 
     def set_epoch(self, epoch: int) -> None:
-        for p in self.parts:
+        for p in self.datasets:
             p.set_epoch(epoch)
 
     def set_noise_scale(self, scale: float) -> None:
-        for p in self.parts:
+        for p in self.datasets:
             p.set_noise_scale(scale)
 
 

@@ -34,9 +34,11 @@ import torch.nn.functional as F
 from torch import nn
 
 
-def grid_points_body(n: int, m_per_cell: float, device=None, dtype=torch.float32) -> torch.Tensor:
-    """``(n, n, 2)`` body-frame (forward_m, left_m) of the centre of every cell, indexed [v, u]."""
-    c = (n - 1) / 2.0
+def grid_points_body(n: int, m_per_cell: float, device=None, dtype=torch.float32,
+                     centre: float | None = None) -> torch.Tensor:  # fmt: skip
+    """``(n, n, 2)`` body-frame (forward_m, left_m) of the centre of every cell, indexed [v, u];
+    the camera at grid coordinate ``(centre, centre)`` (default ``(n-1)/2``)."""
+    c = (n - 1) / 2.0 if centre is None else float(centre)
     idx = torch.arange(n, device=device, dtype=dtype)
     v, u = torch.meshgrid(idx, idx, indexing="ij")
     return torch.stack(((c - v) * m_per_cell, (c - u) * m_per_cell), dim=-1)
@@ -120,17 +122,31 @@ def visibility_mask_panorama(
     return seen.unsqueeze(1).to(uv.dtype)
 
 
-def sample_panorama(feat: torch.Tensor, uv: torch.Tensor, image_wh: tuple[int, int]):
+def feature_coords(uv: torch.Tensor, image_wh: tuple[int, int], feat_hw: tuple[int, int],
+                   feature_centre_px: float | None = None) -> torch.Tensor:  # fmt: skip
+    """Image pixels ``uv (..., 2)`` -> (column, row) coordinates on a ``feat_hw`` feature map
+    of the ``image_wh`` image, whose cell 0 is centred on image pixel ``feature_centre_px``
+    (default ``(s-1)/2`` for stride ``s``: a cell taken as the mean of its pixels; 0 for the
+    image itself and for torchvision's ResNet, see ``ModelConfig.feature_centre_px``)."""
+    (W, H), (h, w) = image_wh, feat_hw
+    sx, sy = W / w, H / h
+    ox = (sx - 1) / 2 if feature_centre_px is None else float(feature_centre_px)
+    oy = (sy - 1) / 2 if feature_centre_px is None else float(feature_centre_px)
+    return torch.stack(((uv[..., 0] - ox) / sx, (uv[..., 1] - oy) / sy), -1)
+
+
+def sample_panorama(feat: torch.Tensor, uv: torch.Tensor, image_wh: tuple[int, int],
+                    feature_centre_px: float | None = None):  # fmt: skip
     """Bilinear samples of ``feat (B, C, h, w)`` (the panorama or its features at any stride) at
     image pixels ``uv (B, n, n, 2)``, wrapping around in u; rows clamp at the edges."""
-    W, H = image_wh
-    w = feat.shape[-1]
+    h, w = feat.shape[-2:]
     # One column copied from the other side on each end: a sample between the last and the
     # first column then blends the two, as the seam of a 360 deg image must.
     padded = torch.cat((feat[..., -1:], feat, feat[..., :1]), dim=-1)
-    col = (uv[..., 0] + 0.5) * (w / W) - 0.5 + 1.0  # feature column in the padded map
+    fc = feature_coords(uv, image_wh, (h, w), feature_centre_px)
+    col = fc[..., 0] + 1.0  # feature column in the padded map
     x = 2 * (col + 0.5) / (w + 2) - 1
-    y = 2 * (uv[..., 1] + 0.5) / H - 1
+    y = 2 * (fc[..., 1] + 0.5) / h - 1
     grid = torch.stack((x, y), -1).to(feat.dtype)
     return F.grid_sample(padded, grid, mode="bilinear", padding_mode="border", align_corners=False)
 
@@ -144,8 +160,9 @@ class GroundToBEV(nn.Module):
     """
 
     def __init__(
-        self, n_cells: int, m_per_cell: float, min_depth_m: float, camera_model: str = "pinhole"
-    ):
+        self, n_cells: int, m_per_cell: float, min_depth_m: float, camera_model: str = "pinhole",
+        centre: float | None = None, feature_centre_px: float | None = None,
+    ):  # fmt: skip
         super().__init__()
         if camera_model not in CAMERA_MODELS:
             raise ValueError(f"camera_model must be one of {CAMERA_MODELS}, got {camera_model!r}")
@@ -153,9 +170,11 @@ class GroundToBEV(nn.Module):
         self.m_per_cell = m_per_cell
         self.min_depth_m = min_depth_m
         self.camera_model = camera_model
+        self.centre = centre  # grid coordinate of the camera (default (n-1)/2)
+        self.feature_centre_px = feature_centre_px  # see feature_coords
 
     def geometry(self, K, camera_height_m, image_wh):
-        pts = grid_points_body(self.n_cells, self.m_per_cell, K.device, K.dtype)
+        pts = grid_points_body(self.n_cells, self.m_per_cell, K.device, K.dtype, self.centre)
         if self.camera_model == "panorama":
             uv, rng = project_ground_points_panorama(pts, image_wh, camera_height_m.to(K.dtype))
             return uv, visibility_mask_panorama(uv, rng, image_wh, self.min_depth_m)
@@ -166,10 +185,12 @@ class GroundToBEV(nn.Module):
         W, H = image_wh
         uv, mask = self.geometry(K, camera_height_m, image_wh)
         if self.camera_model == "panorama":
-            return sample_panorama(feat, uv, image_wh) * mask, mask
-        # align_corners=False: normalised -1/+1 are the image's outer edges, so a pixel
-        # coordinate u maps to 2 (u + 0.5) / W - 1 whatever the feature map's stride.
-        grid = torch.stack((2 * (uv[..., 0] + 0.5) / W - 1, 2 * (uv[..., 1] + 0.5) / H - 1), -1)
+            return sample_panorama(feat, uv, image_wh, self.feature_centre_px) * mask, mask
+        # align_corners=False: normalised -1/+1 are the outer edges of the feature map, whose
+        # cell j is centred on normalised (2 j + 1) / w - 1.
+        h, w = feat.shape[-2:]
+        fc = feature_coords(uv, image_wh, (h, w), self.feature_centre_px)
+        grid = torch.stack(((2 * fc[..., 0] + 1) / w - 1, (2 * fc[..., 1] + 1) / h - 1), -1)
         grid = torch.where(mask.permute(0, 2, 3, 1) > 0, grid, torch.full_like(grid, -2.0))
         bev = F.grid_sample(feat, grid, mode="bilinear", padding_mode="zeros", align_corners=False)
         return bev * mask, mask

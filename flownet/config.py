@@ -22,6 +22,16 @@ ENCODER_STRIDE = 8
 MODEL_VERSION = 1
 
 
+def grid_centre(sat_size_px: int, n: int, feature_centre_px: float) -> float:
+    """Coordinate of the patch centre, pixel ``(S-1)/2``, on an ``n``-grid of the ``S``-pixel
+    patch: the pixel grid (``n == S``) has its pixel centres at integers; on a coarser grid of
+    step ``S/n``, cell 0 is centred on pixel ``feature_centre_px``."""
+    S = int(sat_size_px)
+    if n == S:
+        return (S - 1) / 2.0
+    return ((S - 1) / 2.0 - float(feature_centre_px)) / (S / n)
+
+
 class ModelConfig(StrictModel):
     """Sizes of the network. Images: ground ``ground_width_px x ground_height_px``; satellite
     ``sat_size_px`` square at ``m_per_px``."""
@@ -55,6 +65,13 @@ class ModelConfig(StrictModel):
     use_refine_block: bool = True
     use_confidence: bool = True
     pretrained_resnet_path: str | None = None  # local ImageNet state_dict; never downloaded
+    # Input pixel on which feature cell 0 is centred (cell i at ENCODER_STRIDE * i + this), in
+    # both images. torchvision's ResNet18 centres every convolution and pooling window
+    # (padding (k-1)/2), so its 1/8 cells sit at 8 i: 0.0, checked from the layers by
+    # tests/test_flownet_geometry.py. The default 3.5 treats a cell as the mean of its 8 x 8
+    # pixels, which it is not: the first checkpoints were trained so (the default keeps their
+    # hash and their meaning), and their encoders had to learn a 3.5 px shift of both views.
+    feature_centre_px: float = Field(default=3.5, ge=0.0, lt=ENCODER_STRIDE)
 
     @property
     def grid_cells(self) -> int:
@@ -64,6 +81,11 @@ class ModelConfig(StrictModel):
     @property
     def m_per_cell(self) -> float:
         return self.m_per_px * ENCODER_STRIDE
+
+    @property
+    def grid_centre_cells(self) -> float:
+        """Cell coordinate of the patch centre (the prior; the camera in the BEV)."""
+        return grid_centre(self.sat_size_px, self.grid_cells, self.feature_centre_px)
 
     @property
     def corr_channels(self) -> int:
@@ -100,6 +122,10 @@ class TrainConfig(StrictModel):
     # right, and the half-width of the brightness/contrast/channel-gain jitter (0 disables).
     augment_mirror_prob: float = Field(default=0.0, ge=0.0, le=1.0)
     augment_photometric: float = Field(default=0.0, ge=0.0, lt=1.0)
+    # Panoramas only: each training panorama rolled by a random heading in +- this (degrees),
+    # so that the network recovers yaw offsets up to it; a heading search with N hypotheses
+    # (`satfuse eval --orientation unknown`) leaves offsets up to 180/N. Val stays aligned.
+    rotation_range_deg: float = Field(default=0.0, ge=0.0, le=180.0)
     # Curriculum of the prior noise: (epoch, fraction of the full +-20 m / +-10 deg range);
     # the last entry whose epoch <= current epoch applies.
     noise_curriculum: list[tuple[float, float]] = Field(default_factory=lambda: [(0.0, 1.0)])
@@ -125,6 +151,12 @@ class FlownetConfig(StrictModel):
     name: str
     model: ModelConfig
     train: TrainConfig
+
+    @model_validator(mode="after")
+    def _rotation_needs_panorama(self):
+        if self.train.rotation_range_deg and self.model.camera_model != "panorama":
+            raise ValueError("train.rotation_range_deg rolls panoramas; model.camera_model is pinhole")
+        return self
 
 
 def load_flownet_config(name_or_path) -> FlownetConfig:

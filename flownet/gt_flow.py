@@ -16,15 +16,18 @@ import torch
 from .bev import grid_points_body
 
 
-def body_to_pixels(points: torch.Tensor, n: int, m_per_cell: float) -> torch.Tensor:
-    """(..., 2) (forward_m, left_m) -> (..., 2) (u, v) pixel coordinates of an ``n`` grid."""
-    c = (n - 1) / 2.0
+def body_to_pixels(points: torch.Tensor, n: int, m_per_cell: float,
+                   centre: float | None = None) -> torch.Tensor:  # fmt: skip
+    """(..., 2) (forward_m, left_m) -> (..., 2) (u, v) pixel coordinates of an ``n`` grid whose
+    origin (the prior) is at grid coordinate ``(centre, centre)`` (default ``(n-1)/2``)."""
+    c = (n - 1) / 2.0 if centre is None else float(centre)
     return torch.stack((c - points[..., 1] / m_per_cell, c - points[..., 0] / m_per_cell), -1)
 
 
-def pixels_to_body(uv: torch.Tensor, n: int, m_per_cell: float) -> torch.Tensor:
+def pixels_to_body(uv: torch.Tensor, n: int, m_per_cell: float,
+                   centre: float | None = None) -> torch.Tensor:  # fmt: skip
     """Inverse of :func:`body_to_pixels`."""
-    c = (n - 1) / 2.0
+    c = (n - 1) / 2.0 if centre is None else float(centre)
     return torch.stack(((c - uv[..., 1]) * m_per_cell, (c - uv[..., 0]) * m_per_cell), -1)
 
 
@@ -39,10 +42,12 @@ def transform_points_2d(T: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
     return torch.stack((c * x - s * y + tx, s * x + c * y + ty), -1)
 
 
-def gt_flow(T_prior_cam: torch.Tensor, n: int, m_per_cell: float) -> torch.Tensor:
-    """``T_prior_cam (B, 3)`` -> flow ``(B, 2, n, n)`` in pixels of the ``n x n`` grid."""
+def gt_flow(T_prior_cam: torch.Tensor, n: int, m_per_cell: float,
+            centre: float | None = None) -> torch.Tensor:  # fmt: skip
+    """``T_prior_cam (B, 3)`` -> flow ``(B, 2, n, n)`` in pixels of the ``n x n`` grid (the
+    camera and the prior at grid coordinate ``centre``, default ``(n-1)/2``)."""
     T = T_prior_cam.to(torch.float32) if T_prior_cam.dtype == torch.float64 else T_prior_cam
-    pts = grid_points_body(n, m_per_cell, T.device, T.dtype)  # (n, n, 2)
-    uv0 = body_to_pixels(pts, n, m_per_cell)  # (n, n, 2)
-    uv1 = body_to_pixels(transform_points_2d(T, pts), n, m_per_cell)  # (B, n, n, 2)
+    pts = grid_points_body(n, m_per_cell, T.device, T.dtype, centre)  # (n, n, 2)
+    uv0 = body_to_pixels(pts, n, m_per_cell, centre)  # (n, n, 2)
+    uv1 = body_to_pixels(transform_points_2d(T, pts), n, m_per_cell, centre)  # (B, n, n, 2)
     return (uv1 - uv0.unsqueeze(0)).permute(0, 3, 1, 2).contiguous()

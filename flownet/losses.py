@@ -18,6 +18,7 @@ import math
 
 import torch
 
+from .config import grid_centre
 from .gt_flow import gt_flow
 
 
@@ -25,23 +26,26 @@ def iteration_weights(n: int, gamma: float) -> list[float]:
     return [gamma ** (n - 1 - i) for i in range(n)]
 
 
-def gt_flow_like(flow: torch.Tensor, T_prior_cam: torch.Tensor, sat_size_px: int, m_per_px: float):
+def gt_flow_like(flow: torch.Tensor, T_prior_cam: torch.Tensor, sat_size_px: int, m_per_px: float,
+                 feature_centre_px: float = 3.5):  # fmt: skip
     """Ground-truth flow at the resolution of ``flow`` (B, 2, n, n), in satellite pixels."""
     n = flow.shape[-1]
     step = sat_size_px / n
-    return gt_flow(T_prior_cam.to(flow.dtype), n, m_per_px * step) * step
+    c = grid_centre(sat_size_px, n, feature_centre_px)
+    return gt_flow(T_prior_cam.to(flow.dtype), n, m_per_px * step, c) * step
 
 
 def _mask_like(flow: torch.Tensor, out: dict) -> torch.Tensor:
     return out["mask"] if out["mask"].shape[-1] == flow.shape[-1] else out["mask_cells"]
 
 
-def matching_loss(out: dict, T_prior_cam, sat_size_px: int, m_per_px: float, gamma: float):
+def matching_loss(out: dict, T_prior_cam, sat_size_px: int, m_per_px: float, gamma: float,
+                  feature_centre_px: float = 3.5):  # fmt: skip
     """Sequence L1 flow loss over seen pixels (satellite pixels)."""
     flows = out["flows"]
     total = flows[0].new_zeros(())
     for wi, flow in zip(iteration_weights(len(flows), gamma), flows, strict=True):
-        gt = gt_flow_like(flow, T_prior_cam, sat_size_px, m_per_px)
+        gt = gt_flow_like(flow, T_prior_cam, sat_size_px, m_per_px, feature_centre_px)
         mask = _mask_like(flow, out)
         err = ((flow - gt).abs() * mask).sum() / (2 * mask.sum()).clamp(min=1.0)
         total = total + wi * err
@@ -49,13 +53,14 @@ def matching_loss(out: dict, T_prior_cam, sat_size_px: int, m_per_px: float, gam
 
 
 def confidence_loss(
-    out: dict, T_prior_cam, sat_size_px: int, m_per_px: float, gamma: float, kappa: float
-):
+    out: dict, T_prior_cam, sat_size_px: int, m_per_px: float, gamma: float, kappa: float,
+    feature_centre_px: float = 3.5,
+):  # fmt: skip
     """The standardised-error confidence loss (mean over seen pixels), sequence-weighted."""
     flows, confs = out["flows"], out["confidences"]
     total = flows[0].new_zeros(())
     for wi, flow, conf in zip(iteration_weights(len(flows), gamma), flows, confs, strict=True):
-        gt = gt_flow_like(flow, T_prior_cam, sat_size_px, m_per_px)
+        gt = gt_flow_like(flow, T_prior_cam, sat_size_px, m_per_px, feature_centre_px)
         seen = _mask_like(flow, out)[:, 0] > 0
         if int(seen.sum()) < 2:
             continue
@@ -67,7 +72,8 @@ def confidence_loss(
     return total
 
 
-def correlation_loss(out: dict, T_prior_cam, sat_size_px: int, m_per_px: float):
+def correlation_loss(out: dict, T_prior_cam, sat_size_px: int, m_per_px: float,
+                     feature_centre_px: float = 3.5):  # fmt: skip
     """Cross-entropy of the level-0 correlation (an addition to the paper, weight
     ``corr_ce_weight``; 0 = the paper): for every seen BEV cell, the softmax over all
     satellite cells of its correlation should put its mass on the true cell (a bilinear
@@ -77,7 +83,8 @@ def correlation_loss(out: dict, T_prior_cam, sat_size_px: int, m_per_px: float):
     mask = out["mask_cells"]  # (B, 1, n, n)
     B, _, n, _ = mask.shape
     step = sat_size_px / n
-    flow = gt_flow(T_prior_cam.to(corr.dtype), n, m_per_px * step)  # cells
+    c = grid_centre(sat_size_px, n, feature_centre_px)
+    flow = gt_flow(T_prior_cam.to(corr.dtype), n, m_per_px * step, c)  # cells
     idx = torch.arange(n, dtype=corr.dtype, device=corr.device)
     v, u = torch.meshgrid(idx, idx, indexing="ij")
     x = (u + flow[:, 0]).reshape(-1)
@@ -137,16 +144,15 @@ def total_loss(
     use_confidence: bool = True,
     use_position: bool = True,
     corr_ce_weight: float = 0.0,
+    feature_centre_px: float = 3.5,
 ) -> dict[str, torch.Tensor]:
     """All terms and their weighted sum (``total``), as 0-d tensors."""
     zero = out["flows"][0].new_zeros(())
-    m = matching_loss(out, T_prior_cam, sat_size_px, m_per_px, gamma) if use_matching else zero
-    c = (
-        confidence_loss(out, T_prior_cam, sat_size_px, m_per_px, gamma, kappa)
-        if use_confidence
-        else zero
-    )
+    geo = (sat_size_px, m_per_px)
+    o = feature_centre_px
+    m = matching_loss(out, T_prior_cam, *geo, gamma, o) if use_matching else zero
+    c = confidence_loss(out, T_prior_cam, *geo, gamma, kappa, o) if use_confidence else zero
     p = position_loss(out, T_prior_cam, gamma, yaw_loss_per_deg) if use_position else zero
-    x = correlation_loss(out, T_prior_cam, sat_size_px, m_per_px) if corr_ce_weight > 0 else zero
+    x = correlation_loss(out, T_prior_cam, *geo, o) if corr_ce_weight > 0 else zero
     total = m + alpha * c + beta * p.to(m.dtype) + corr_ce_weight * x
     return {"total": total, "matching": m, "confidence": c, "position": p.to(m.dtype), "corr_ce": x}

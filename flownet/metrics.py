@@ -10,6 +10,7 @@ import numpy as np
 
 RECALL_M = (1.0, 3.0, 5.0)
 RECALL_DEG = (1.0, 3.0, 5.0)
+BIAS_INLIER_M = 5.0
 
 
 def pose_errors(T_pred: np.ndarray, T_true: np.ndarray) -> dict[str, np.ndarray]:
@@ -26,6 +27,8 @@ def pose_errors(T_pred: np.ndarray, T_true: np.ndarray) -> dict[str, np.ndarray]
         "lateral_m": np.abs(lat),
         "longitudinal_m": np.abs(lon),
         "yaw_deg": np.degrees(np.abs(dyaw)),
+        "lateral_signed_m": lat,  # + = estimate left of the truth
+        "longitudinal_signed_m": lon,  # + = estimate ahead of the truth
     }
 
 
@@ -46,6 +49,13 @@ def summary_table(errors: dict[str, np.ndarray]) -> dict[str, float]:
     row["yaw_median_deg"] = float(np.median(errors["yaw_deg"]))
     for r in RECALL_DEG:
         row[f"yaw_recall_{r:g}deg_pct"] = float(100 * np.mean(errors["yaw_deg"] < r))
+    if "lateral_signed_m" in errors:
+        # Systematic offsets (not in the paper): the mean signed error of the frames within
+        # BIAS_INLIER_M, where failures (spread over the search range) do not swamp it.
+        near = errors["location_m"] < BIAS_INLIER_M
+        if near.any():
+            row["lateral_bias_m"] = float(np.mean(errors["lateral_signed_m"][near]))
+            row["longitudinal_bias_m"] = float(np.mean(errors["longitudinal_signed_m"][near]))
     return row
 
 

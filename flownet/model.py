@@ -20,7 +20,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from .bev import GroundToBEV, grid_points_body
-from .config import ENCODER_STRIDE, ModelConfig
+from .config import ENCODER_STRIDE, ModelConfig, grid_centre
 from .corr import CorrPyramid
 from .encoders import ResNetEncoder
 from .errors import FlownetInputError
@@ -50,7 +50,8 @@ class DenseFlowNet(nn.Module):
         self.ground_encoder = ResNetEncoder(C, cfg.pretrained_resnet_path)
         self.sat_encoder = ResNetEncoder(C, cfg.pretrained_resnet_path)
         cam = cfg.camera_model
-        self.projector = GroundToBEV(cfg.grid_cells, cfg.m_per_cell, cfg.min_depth_m, cam)
+        self.projector = GroundToBEV(cfg.grid_cells, cfg.m_per_cell, cfg.min_depth_m, cam,
+                                     cfg.grid_centre_cells, cfg.feature_centre_px)  # fmt: skip
         self.full_projector = GroundToBEV(cfg.sat_size_px, cfg.m_per_px, cfg.min_depth_m, cam)
         self.refine = RefineBlock(C, C, cfg.refine_res_blocks) if cfg.use_refine_block else None
         self.context = RefineBlock(C, cfg.hidden_dim + cfg.context_dim, cfg.refine_res_blocks)
@@ -174,12 +175,13 @@ class DenseFlowNet(nn.Module):
         cfg = self.cfg
         B, _, n, _ = flow.shape
         m = cfg.m_per_px * cfg.sat_size_px / n
-        p = grid_points_body(n, m, flow.device, flow.dtype).reshape(1, -1, 2).expand(B, -1, -1)
+        c = grid_centre(cfg.sat_size_px, n, cfg.feature_centre_px)
+        p = grid_points_body(n, m, flow.device, flow.dtype, c).reshape(1, -1, 2).expand(B, -1, -1)
         idx = torch.arange(n, device=flow.device, dtype=flow.dtype)
         v, u = torch.meshgrid(idx, idx, indexing="ij")
         step = cfg.sat_size_px / n  # satellite pixels per grid step
         uv = torch.stack((u + flow[:, 0] / step, v + flow[:, 1] / step), -1).reshape(B, -1, 2)
-        q = pixels_to_body(uv, n, m)  # prior frame, metres
+        q = pixels_to_body(uv, n, m, c)  # prior frame, metres
         return weighted_procrustes_2d(p, q, weights, raise_on_degenerate=False)
 
 

@@ -101,23 +101,30 @@ def _write_log(path: Path, rows: list[dict]) -> None:
 
 
 @torch.no_grad()
-def validate(model, cfg: FlownetConfig, data: str, n: int, noise_scale: float) -> float:
-    """Median location error (m) of the last iteration on ``n`` val items spread uniformly
-    over the split (consecutive frames of one drive would say little)."""
+def validate(model, ds, n: int, batch_size: int) -> float:
+    """Median location error (m) of the last iteration on ``n`` items of ``ds`` spread
+    uniformly over the split (consecutive frames of one drive would say little)."""
     from .evaluate import frame_indices
 
-    ds = open_split(data, "val", cfg.model, noise_scale=noise_scale, seed=cfg.train.seed)
     idx = frame_indices(len(ds), n, every=max(1, len(ds) // n))
     model.eval()
     errs = []
-    bs = cfg.train.batch_size
-    for s in range(0, len(idx), bs):
-        batch = collate([ds[i] for i in idx[s : s + bs]])
+    for s in range(0, len(idx), batch_size):
+        batch = collate([ds[i] for i in idx[s : s + batch_size]])
         out = model(batch["ground"], batch["K"], batch["camera_height_m"], batch["satellite"])
         d = out["pose"][:, :2].float() - batch["T_prior_cam"][:, :2]
         errs.append(d.norm(dim=1))
     model.train()
     return float(torch.cat(errs).median())
+
+
+def _val_split(data: str, cfg: FlownetConfig, noise_scale: float, cached=None):
+    """The val split at this noise scale: the open one re-scaled where it can be (opening a
+    split reads every drive's sidecars), else a fresh one."""
+    if cached is not None and hasattr(cached, "set_noise_scale"):
+        cached.set_noise_scale(noise_scale)
+        return cached
+    return open_split(data, "val", cfg.model, noise_scale=noise_scale, seed=cfg.train.seed)
 
 
 def train(
@@ -181,7 +188,8 @@ def train(
     else:
         net = model
 
-    train_ds = open_split(data, "train", cfg.model, noise_scale=1.0, seed=tcfg.seed)
+    train_ds = open_split(data, "train", cfg.model, noise_scale=1.0, seed=tcfg.seed,
+                          rotation_range_deg=tcfg.rotation_range_deg)  # fmt: skip
     n_items = len(train_ds)
     epoch_size = tcfg.epoch_size or n_items
     per_rank_batch = tcfg.batch_size
@@ -198,6 +206,7 @@ def train(
     )
     stopped_by_time = False
     last_val = float("nan")
+    val_ds = None
     best_val = float("inf")
     model.train()
     while step < total_steps:
@@ -216,7 +225,8 @@ def train(
                     ds = train_ds
                 else:
                     ds = open_split(
-                        data, "train", cfg.model, noise_scale=current_noise, seed=tcfg.seed
+                        data, "train", cfg.model, noise_scale=current_noise, seed=tcfg.seed,
+                        rotation_range_deg=tcfg.rotation_range_deg,
                     )
                     train_ds = ds
             for group in opt.param_groups:
@@ -239,6 +249,7 @@ def train(
                 alpha=tcfg.alpha, beta=sch["beta"], yaw_loss_per_deg=tcfg.yaw_loss_per_deg,
                 use_matching=tcfg.use_matching_loss, use_confidence=tcfg.use_confidence_loss,
                 use_position=tcfg.use_position_loss, corr_ce_weight=tcfg.corr_ce_weight,
+                feature_centre_px=cfg.model.feature_centre_px,
             )  # fmt: skip
             opt.zero_grad(set_to_none=True)
             loss = losses["total"]
@@ -273,7 +284,8 @@ def train(
                 and end_of_epoch
                 and (step // steps_per_epoch) % tcfg.val_every_epochs == 0
             ):
-                last_val = validate(model, cfg, data, tcfg.val_samples, current_noise)
+                val_ds = _val_split(data, cfg, current_noise, val_ds)
+                last_val = validate(model, val_ds, tcfg.val_samples, tcfg.batch_size)
                 rows[-1]["val_median_m"] = f"{last_val:.4f}"
                 if last_val < best_val:  # keep the best-on-val weights beside the latest
                     best_val = last_val

@@ -35,6 +35,10 @@ def test_errors_split_along_the_true_heading():
     assert t["lateral_recall_1m_pct"] == 50.0 and t["longitudinal_recall_3m_pct"] == 100.0
     assert t["yaw_recall_1deg_pct"] == 0.0 and t["yaw_recall_3deg_pct"] == 50.0
     assert "| net |" in format_table({"net": t})
+    # heading +90 deg: +x is to the right (lateral -1.5), +y ahead (longitudinal +2)
+    assert np.allclose(e["lateral_signed_m"], [-1.5, 0.0])
+    assert np.allclose(e["longitudinal_signed_m"], [2.0, 0.0])
+    assert np.isclose(t["lateral_bias_m"], -0.75) and np.isclose(t["longitudinal_bias_m"], 1.0)
 
 
 def test_noise_model_calibrates_to_95_percent():

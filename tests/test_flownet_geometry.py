@@ -116,3 +116,88 @@ def test_synthetic_pair_is_consistent_with_the_projection():
     for delta in ([2.0, 0, 0], [0, 2.0, 0], [0, 0, 0.1], [-2.0, 0, 0], [0, 0, -0.1]):
         off = ncc(b["T_prior_cam"] + torch.tensor(delta))
         assert truth.mean() > off.mean() + 0.01, (delta, truth, off)
+
+
+# ------------------------------------------------------------ feature-cell centres
+def _receptive_field_centre_px(cell: int, size: int = 256) -> tuple[float, float]:
+    """Centre of the receptive field of feature cell (cell, cell) of the ResNet encoder: the
+    midpoint of the input pixels that can reach it (ReLUs removed, max pooling replaced by the
+    same window averaged, positive weights, so every path counts and none cancels)."""
+    import copy
+
+    from flownet.encoders import ResNetEncoder
+
+    enc = copy.deepcopy(ResNetEncoder(8)).eval()
+    for name, mod in list(enc.named_modules()):
+        for child_name, child in list(mod.named_children()):
+            if isinstance(child, torch.nn.ReLU):
+                setattr(mod, child_name, torch.nn.Identity())
+            elif isinstance(child, torch.nn.MaxPool2d):
+                setattr(mod, child_name, torch.nn.AvgPool2d(child.kernel_size, child.stride,
+                                                            child.padding))  # fmt: skip
+    # torchvision's BasicBlock calls self.relu directly: identity there too.
+    with torch.no_grad():
+        for mod in enc.modules():
+            if isinstance(mod, torch.nn.Conv2d):
+                mod.weight.fill_(0.01)
+    x = torch.rand(1, 3, size, size, requires_grad=True)
+    enc(x)[0, :, cell, cell].sum().backward()
+    reach = x.grad[0].abs().sum(0) > 0
+    rows = reach.any(1).nonzero()[:, 0]
+    cols = reach.any(0).nonzero()[:, 0]
+    return float(cols.min() + cols.max()) / 2, float(rows.min() + rows.max()) / 2
+
+
+def test_resnet_cells_are_centred_where_the_presets_say():
+    from flownet.config import ENCODER_STRIDE, load_flownet_config
+
+    u, v = _receptive_field_centre_px(16)
+    offset = u - ENCODER_STRIDE * 16
+    assert (u, v) == (ENCODER_STRIDE * 16 + offset, ENCODER_STRIDE * 16 + offset)
+    assert offset == 0.0  # not 3.5: a strided convolution does not average its cell
+    for name in ("cpu-small", "cpu-small-pano", "kitti", "vigor"):
+        assert load_flownet_config(name).model.feature_centre_px == offset, name
+
+
+def test_grid_centre_puts_the_prior_on_the_patch_centre_pixel():
+    from flownet.config import grid_centre
+
+    S, n = 192, 24
+    c = grid_centre(S, n, 0.0)
+    assert c == 11.9375 and 8 * c + 0.0 == (S - 1) / 2  # cell c centred on pixel 8 c
+    assert grid_centre(S, n, 3.5) == (n - 1) / 2  # the legacy convention
+    assert grid_centre(S, S, 0.0) == (S - 1) / 2  # the pixel grid
+    pts = grid_points_body(n, 4.0, centre=c)
+    uv = body_to_pixels(pts, n, 4.0, c)
+    assert torch.allclose(pixels_to_body(uv, n, 4.0, c), pts, atol=1e-6)
+    assert torch.allclose(body_to_pixels(torch.zeros(2), n, 4.0, c), torch.tensor([c, c]))
+    flow = gt_flow(torch.tensor([[3.0, -2.0, 0.0]]), n, 4.0, c)  # a pure shift: same everywhere
+    assert torch.allclose(flow[0, 0], torch.full((n, n), 0.5)) and torch.allclose(
+        flow[0, 1], torch.full((n, n), -0.75))
+    # A rotation turns about the camera, whose cell moves with the centre.
+    rot = gt_flow(torch.tensor([[0.0, 0.0, 0.3]]), n, 4.0, c)[0]
+    iu = torch.arange(n, dtype=torch.float32)
+    still = (rot.norm(dim=0) < 1e-5)
+    assert not still.any() and rot.norm(dim=0).min() < 0.2
+    assert abs(float(iu[rot.norm(dim=0).min(0).values.argmin()]) - c) < 0.6
+
+
+def test_bev_samples_the_feature_cell_that_covers_the_pixel():
+    # A feature map whose value is its own (column, row): bilinear sampling returns the
+    # feature coordinate at which GroundToBEV looked for each BEV cell.
+    W, H, s = 200, 96, 8
+    w, h = W // s, H // s
+    jj, ii = torch.meshgrid(torch.arange(h, dtype=torch.float32),
+                            torch.arange(w, dtype=torch.float32), indexing="ij")  # fmt: skip
+    feat = torch.stack((ii, jj), 0)[None]
+    K = torch.tensor([[[100.0, 0, (W - 1) / 2], [0, 100.0, (H - 1) / 2], [0, 0, 1]]])
+    for o, expect in ((0.0, lambda uv: uv / s), (None, lambda uv: (uv + 0.5) / s - 0.5)):
+        proj = GroundToBEV(9, 2.0, min_depth_m=1.0, feature_centre_px=o)
+        bev, mask = proj(feat, K, torch.tensor([1.5]), (W, H))
+        uv, _ = proj.geometry(K, torch.tensor([1.5]), (W, H))
+        want = expect(uv[0])  # (n, n, 2)
+        inner = (mask[0, 0] > 0) & (want[..., 0] > 0) & (want[..., 0] < w - 1) & (
+            want[..., 1] > 0) & (want[..., 1] < h - 1)  # fmt: skip
+        assert int(inner.sum()) > 5
+        got = bev[0].permute(1, 2, 0)
+        assert torch.allclose(got[inner], want[inner], atol=1e-4), o

@@ -57,3 +57,28 @@ def test_same_seed_same_weights(tmp_path):
     wa = load_checkpoint(a["checkpoint"])["model"]
     wb = load_checkpoint(b["checkpoint"])["model"]
     assert all(torch.equal(wa[k], wb[k]) for k in wa)
+
+
+def test_rotation_range_reaches_the_training_split_and_needs_a_panorama(monkeypatch, tmp_path):
+    import flownet.train as train_mod
+    from flownet.config import FlownetConfig
+
+    cfg = tiny_config(camera_model="panorama", ground_width_px=64, ground_height_px=32)
+    cfg = FlownetConfig(**{**cfg.model_dump(), "train": {**cfg.train.model_dump(),
+                                                         "rotation_range_deg": 12.0}})  # fmt: skip
+    seen = []
+
+    class _Stop(Exception):
+        pass
+
+    def fake_open_split(data, split, model_cfg, **kw):
+        seen.append((split, kw.get("rotation_range_deg", 0.0)))
+        raise _Stop
+
+    monkeypatch.setattr(train_mod, "open_split", fake_open_split)
+    with pytest.raises(_Stop):
+        train(cfg, "unused", tmp_path / "run", max_steps=1, threads=1, progress=False)
+    assert seen == [("train", 12.0)]
+    with pytest.raises(ValueError, match="rotation_range_deg rolls panoramas"):
+        FlownetConfig(**{**tiny_config().model_dump(), "train": {
+            **tiny_config().train.model_dump(), "rotation_range_deg": 12.0}})  # fmt: skip

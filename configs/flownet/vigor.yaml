@@ -19,6 +19,7 @@ model:
   ground_height_px: 320
   sat_size_px: 512
   m_per_px: 0.126
+  feature_centre_px: 0.0  # torchvision's ResNet18 centres cell i on pixel 8 i (config.py)
   feature_dim: 256
   hidden_dim: 128
   context_dim: 128

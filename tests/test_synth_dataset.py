@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -298,3 +299,28 @@ def test_eval_prints_table_3_rows_for_panoramas(pano_root, tmp_path, capsys):
     m = json.loads((out / "metrics_test2_unknown.json").read_text())
     assert m["heading_hypotheses"] == 2 and m["rotation_range_deg"] == 180.0
     assert (out / "metrics_test2_aligned.json").is_file()
+
+
+def test_workers_start_after_the_caller_used_opencv(tmp_path):
+    # OpenCV's thread pool does not survive fork: before the fix the forked workers hung on
+    # their first OpenCV call whenever the calling process had run a parallel OpenCV function.
+    import subprocess
+    import sys
+
+    script = f"""
+import numpy as np, cv2
+from sequences.synth.config import CameraConfig, DatasetConfig
+from sequences.synth.dataset_writer import write_dataset
+a = np.random.rand(1500, 1500, 3).astype(np.float32)
+for _ in range(3):
+    cv2.GaussianBlur(cv2.resize(a, (2500, 2500)), (0, 0), 3)
+cfg = DatasetConfig(towns=2, unseen_towns=1, styles=["urban"], town_size_m=(300.0, 300.0),
+                    drives_per_town=3, frames_per_drive=2, workers=2,
+                    camera=CameraConfig(width_px=64, height_px=24))
+write_dataset({str(tmp_path / "set")!r}, cfg, 0, show_progress=False)
+print("ok")
+"""
+    run = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                         timeout=180, cwd=str(Path(__file__).resolve().parents[1]))  # fmt: skip
+    assert run.returncode == 0 and run.stdout.strip() == "ok", run.stderr[-2000:]
+    assert (tmp_path / "set" / "dataset.json").is_file()

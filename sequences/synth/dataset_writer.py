@@ -20,6 +20,8 @@ Work is split per town over ``workers`` processes; finished drives and mosaics a
 
 from __future__ import annotations
 
+import contextlib
+
 import json
 import multiprocessing as mp
 from dataclasses import asdict, dataclass
@@ -262,7 +264,7 @@ def write_dataset(
             for j in jobs:
                 _build_town(j)
         else:
-            with ctx.Pool(min(cfg.workers, len(jobs))) as pool:
+            with _opencv_threads_stopped(), ctx.Pool(min(cfg.workers, len(jobs))) as pool:
                 results = [pool.apply_async(_build_town, (j,)) for j in jobs]
                 while not all(r.ready() for r in results):
                     _drain(queue, bar, timeout=0.5)
@@ -325,6 +327,21 @@ class _LocalQueue:
     def put(self, n: int) -> None:
         if self.callback is not None:
             self.callback(n)
+
+
+@contextlib.contextmanager
+def _opencv_threads_stopped():
+    """OpenCV's worker threads stopped while the pool forks: a forked child inherits the
+    thread pool's state without its threads, and its first parallel OpenCV call (or its own
+    ``setNumThreads``) then waits on them forever, as soon as the caller had used OpenCV."""
+    import cv2
+
+    n = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    try:
+        yield
+    finally:
+        cv2.setNumThreads(n)
 
 
 def _drain(queue, bar, timeout: float) -> None:

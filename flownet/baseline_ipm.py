@@ -137,12 +137,12 @@ def evaluate_baseline(args) -> dict:
     from tqdm import tqdm
 
     from .config import load_flownet_config
-    from .data import open_split
+    from .data import EVAL_SEED, open_split
     from .evaluate import frame_indices, write_outputs
     from .metrics import pose_errors, summary_table
 
     cfg = load_flownet_config(args.config or "cpu-small")
-    ds = open_split(args.data, args.split, cfg.model, noise_scale=1.0, seed=cfg.train.seed)
+    ds = open_split(args.data, args.split, cfg.model, noise_scale=1.0, seed=EVAL_SEED)
     idx = frame_indices(len(ds), args.limit, getattr(args, "every", 1))
     n = len(idx)
     preds, trues, scores = [], [], []

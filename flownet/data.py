@@ -45,6 +45,11 @@ class ConcatSplits(ConcatDataset):
             p.set_noise_scale(scale)
 
 
+# The seed of the priors drawn for evaluation (val, test1, test2, calibration): fixed, so that
+# every checkpoint and baseline is measured on the same priors whatever seed it was trained with.
+EVAL_SEED = 0
+
+
 def open_split(data: str, split: str, cfg: ModelConfig, noise_scale: float = 1.0, seed: int = 0,
                rotation_range_deg: float = 0.0):  # fmt: skip
     """A map-style data set of dict items for one split.

@@ -20,7 +20,7 @@ from sequences.frames import wrap_angle
 from sequences.io import atomic_write
 
 from .config import FlownetConfig
-from .data import check_batch, collate, open_split
+from .data import EVAL_SEED, check_batch, collate, open_split
 from .metrics import format_paper_table, pose_errors, summary_table
 from .noise_model import Calibration, coverage, fit_calibration, shaped_covariance
 
@@ -113,7 +113,7 @@ def predict_split(model, cfg: FlownetConfig, data: str, split: str, limit=None, 
 
     from .inference import frame_scores
 
-    ds = open_split(data, split, cfg.model, noise_scale=1.0, seed=cfg.train.seed,
+    ds = open_split(data, split, cfg.model, noise_scale=1.0, seed=EVAL_SEED,
                     rotation_range_deg=rotation_range_deg)  # fmt: skip
     idx = frame_indices(len(ds), limit, every)
     n = len(idx)

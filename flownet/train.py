@@ -27,7 +27,7 @@ from sequences.io import atomic_write
 from .augment import augment_batch
 from .checkpoint import check_same_config, load_checkpoint, save_checkpoint
 from .config import FlownetConfig, config_hash
-from .data import check_batch, collate, open_split
+from .data import EVAL_SEED, check_batch, collate, open_split
 from .errors import CheckpointError
 from .losses import total_loss
 from .model import DenseFlowNet
@@ -124,7 +124,7 @@ def _val_split(data: str, cfg: FlownetConfig, noise_scale: float, cached=None):
     if cached is not None and hasattr(cached, "set_noise_scale"):
         cached.set_noise_scale(noise_scale)
         return cached
-    return open_split(data, "val", cfg.model, noise_scale=noise_scale, seed=cfg.train.seed)
+    return open_split(data, "val", cfg.model, noise_scale=noise_scale, seed=EVAL_SEED)
 
 
 def train(

@@ -155,7 +155,9 @@ class FlownetConfig(StrictModel):
     @model_validator(mode="after")
     def _rotation_needs_panorama(self):
         if self.train.rotation_range_deg and self.model.camera_model != "panorama":
-            raise ValueError("train.rotation_range_deg rolls panoramas; model.camera_model is pinhole")
+            raise ValueError(
+                "train.rotation_range_deg rolls panoramas; model.camera_model is pinhole"
+            )
         return self
 
 

@@ -225,7 +225,11 @@ def train(
                     ds = train_ds
                 else:
                     ds = open_split(
-                        data, "train", cfg.model, noise_scale=current_noise, seed=tcfg.seed,
+                        data,
+                        "train",
+                        cfg.model,
+                        noise_scale=current_noise,
+                        seed=tcfg.seed,
                         rotation_range_deg=tcfg.rotation_range_deg,
                     )
                     train_ds = ds

@@ -128,7 +128,7 @@ def _receptive_field_centre_px(cell: int, size: int = 256) -> tuple[float, float
     from flownet.encoders import ResNetEncoder
 
     enc = copy.deepcopy(ResNetEncoder(8)).eval()
-    for name, mod in list(enc.named_modules()):
+    for mod in list(enc.modules()):
         for child_name, child in list(mod.named_children()):
             if isinstance(child, torch.nn.ReLU):
                 setattr(mod, child_name, torch.nn.Identity())
@@ -173,11 +173,12 @@ def test_grid_centre_puts_the_prior_on_the_patch_centre_pixel():
     assert torch.allclose(body_to_pixels(torch.zeros(2), n, 4.0, c), torch.tensor([c, c]))
     flow = gt_flow(torch.tensor([[3.0, -2.0, 0.0]]), n, 4.0, c)  # a pure shift: same everywhere
     assert torch.allclose(flow[0, 0], torch.full((n, n), 0.5)) and torch.allclose(
-        flow[0, 1], torch.full((n, n), -0.75))
+        flow[0, 1], torch.full((n, n), -0.75)
+    )
     # A rotation turns about the camera, whose cell moves with the centre.
     rot = gt_flow(torch.tensor([[0.0, 0.0, 0.3]]), n, 4.0, c)[0]
     iu = torch.arange(n, dtype=torch.float32)
-    still = (rot.norm(dim=0) < 1e-5)
+    still = rot.norm(dim=0) < 1e-5
     assert not still.any() and rot.norm(dim=0).min() < 0.2
     assert abs(float(iu[rot.norm(dim=0).min(0).values.argmin()]) - c) < 0.6
 

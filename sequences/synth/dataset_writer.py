@@ -21,7 +21,6 @@ Work is split per town over ``workers`` processes; finished drives and mosaics a
 from __future__ import annotations
 
 import contextlib
-
 import json
 import multiprocessing as mp
 from dataclasses import asdict, dataclass

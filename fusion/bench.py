@@ -66,8 +66,6 @@ def bench_rendering(quick: bool = False) -> dict:
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=1800)
     if res.returncode != 0:
         raise RuntimeError(f"rendering bench failed: {res.stderr.strip().splitlines()[-1:]}")
-    # The data-set writer forks workers; bench_dataset runs it in an interpreter of its own
-    # (a fork after OpenCV has started its thread pool deadlocks: see its docstring).
     return {
         "runs": json.loads(res.stdout.strip().splitlines()[-1]),
         "dataset": bench_dataset(300 if quick else 1000),

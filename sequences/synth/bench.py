@@ -61,36 +61,10 @@ def bench_mosaic(size_m: float = 1000.0, m_per_px: float = 0.2, seed: int = 0) -
 
 
 def bench_dataset(
-    pairs: int = 1000, workers: int = 2, seed: int = 0, out: str | Path | None = None,
-    timeout_s: float = 3600.0,
-) -> dict:  # fmt: skip
+    pairs: int = 1000, workers: int = 2, seed: int = 0, out: str | Path | None = None
+) -> dict:
     """Pairs per second writing a data set of about ``pairs`` pairs with the default settings
-    (512x160 ground images), and the projected minutes for 10,000 pairs (target < 30).
-
-    Measured in a fresh interpreter. ``write_dataset`` forks its workers, and a fork of a
-    process whose OpenCV thread pool has started (OpenCV's pthreads back end starts it at the
-    first parallel call, e.g. a resize or warpAffine of a large image: rendering, cutting
-    patches) deadlocks: the children inherit the pool's state but not its threads, and wait
-    on them in their first parallel call. ``satfuse bench`` has used OpenCV by then.
-    """
-    import json
-    import subprocess
-    import sys
-
-    code = (
-        "import json; from sequences.synth.bench import _bench_dataset_here as f; "
-        f"print(json.dumps(f({int(pairs)}, {int(workers)}, {int(seed)}, "
-        f"{None if out is None else str(out)!r}), default=float))"
-    )
-    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         timeout=timeout_s)  # fmt: skip
-    if res.returncode != 0:
-        last = (res.stderr.strip().splitlines() or ["no message"])[-1]
-        raise RuntimeError(f"data-set bench failed: {last}")
-    return json.loads(res.stdout.strip().splitlines()[-1])
-
-
-def _bench_dataset_here(pairs: int, workers: int, seed: int, out: str | None) -> dict:
+    (512x160 ground images), and the projected minutes for 10,000 pairs (target < 30)."""
     from .config import load_dataset_config
     from .dataset_writer import write_dataset
 
@@ -111,8 +85,7 @@ def _bench_dataset_here(pairs: int, workers: int, seed: int, out: str | None) ->
         )
     n = towns * drives * frames
     return {"what": "dataset", "pairs": n, "workers": workers, "seconds": dt, "pairs_per_s": n / dt,
-            "projected_10k_min": 10000 / (n / dt) / 60.0, "bytes_per_pair": size / n, "target_10k_min": 30.0,
-            "note": "measured in a fresh interpreter (fork-safe: no OpenCV thread pool yet)"}  # fmt: skip
+            "projected_10k_min": 10000 / (n / dt) / 60.0, "bytes_per_pair": size / n, "target_10k_min": 30.0}  # fmt: skip
 
 
 def run_all(quick: bool = False) -> list[dict]:

@@ -20,6 +20,8 @@ from sequences.config import StrictModel, load_config
 ENCODER_STRIDE = 8
 # Bump when a change makes old checkpoints unusable (parameter names or meaning).
 MODEL_VERSION = 1
+# ModelConfig.feature_centre_px of the checkpoints trained before it existed (see there).
+LEGACY_FEATURE_CENTRE_PX = 3.5
 
 
 def grid_centre(sat_size_px: int, n: int, feature_centre_px: float) -> float:
@@ -71,7 +73,7 @@ class ModelConfig(StrictModel):
     # tests/test_flownet_geometry.py. The default 3.5 treats a cell as the mean of its 8 x 8
     # pixels, which it is not: the first checkpoints were trained so (the default keeps their
     # hash and their meaning), and their encoders had to learn a 3.5 px shift of both views.
-    feature_centre_px: float = Field(default=3.5, ge=0.0, lt=ENCODER_STRIDE)
+    feature_centre_px: float = Field(default=LEGACY_FEATURE_CENTRE_PX, ge=0.0, lt=ENCODER_STRIDE)
 
     @property
     def grid_cells(self) -> int:

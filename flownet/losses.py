@@ -18,7 +18,7 @@ import math
 
 import torch
 
-from .config import grid_centre
+from .config import LEGACY_FEATURE_CENTRE_PX, grid_centre
 from .gt_flow import gt_flow
 
 
@@ -27,7 +27,7 @@ def iteration_weights(n: int, gamma: float) -> list[float]:
 
 
 def gt_flow_like(flow: torch.Tensor, T_prior_cam: torch.Tensor, sat_size_px: int, m_per_px: float,
-                 feature_centre_px: float = 3.5):  # fmt: skip
+                 feature_centre_px: float = LEGACY_FEATURE_CENTRE_PX):  # fmt: skip
     """Ground-truth flow at the resolution of ``flow`` (B, 2, n, n), in satellite pixels."""
     n = flow.shape[-1]
     step = sat_size_px / n
@@ -40,7 +40,7 @@ def _mask_like(flow: torch.Tensor, out: dict) -> torch.Tensor:
 
 
 def matching_loss(out: dict, T_prior_cam, sat_size_px: int, m_per_px: float, gamma: float,
-                  feature_centre_px: float = 3.5):  # fmt: skip
+                  feature_centre_px: float = LEGACY_FEATURE_CENTRE_PX):  # fmt: skip
     """Sequence L1 flow loss over seen pixels (satellite pixels)."""
     flows = out["flows"]
     total = flows[0].new_zeros(())
@@ -54,7 +54,7 @@ def matching_loss(out: dict, T_prior_cam, sat_size_px: int, m_per_px: float, gam
 
 def confidence_loss(
     out: dict, T_prior_cam, sat_size_px: int, m_per_px: float, gamma: float, kappa: float,
-    feature_centre_px: float = 3.5,
+    feature_centre_px: float = LEGACY_FEATURE_CENTRE_PX,
 ):  # fmt: skip
     """The standardised-error confidence loss (mean over seen pixels), sequence-weighted."""
     flows, confs = out["flows"], out["confidences"]
@@ -73,7 +73,7 @@ def confidence_loss(
 
 
 def correlation_loss(out: dict, T_prior_cam, sat_size_px: int, m_per_px: float,
-                     feature_centre_px: float = 3.5):  # fmt: skip
+                     feature_centre_px: float = LEGACY_FEATURE_CENTRE_PX):  # fmt: skip
     """Cross-entropy of the level-0 correlation (an addition to the paper, weight
     ``corr_ce_weight``; 0 = the paper): for every seen BEV cell, the softmax over all
     satellite cells of its correlation should put its mass on the true cell (a bilinear
@@ -144,7 +144,7 @@ def total_loss(
     use_confidence: bool = True,
     use_position: bool = True,
     corr_ce_weight: float = 0.0,
-    feature_centre_px: float = 3.5,
+    feature_centre_px: float = LEGACY_FEATURE_CENTRE_PX,
 ) -> dict[str, torch.Tensor]:
     """All terms and their weighted sum (``total``), as 0-d tensors."""
     zero = out["flows"][0].new_zeros(())

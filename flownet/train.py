@@ -118,13 +118,14 @@ def validate(model, ds, n: int, batch_size: int) -> float:
     return float(torch.cat(errs).median())
 
 
-def _val_split(data: str, cfg: FlownetConfig, noise_scale: float, cached=None):
-    """The val split at this noise scale: the open one re-scaled where it can be (opening a
-    split reads every drive's sidecars), else a fresh one."""
-    if cached is not None and hasattr(cached, "set_noise_scale"):
-        cached.set_noise_scale(noise_scale)
-        return cached
-    return open_split(data, "val", cfg.model, noise_scale=noise_scale, seed=EVAL_SEED)
+def _at_noise(ds, noise_scale: float, reopen):
+    """``ds`` at this prior-noise scale: the open split re-scaled where it can be (opening a
+    split reads every drive's sidecars), else ``reopen(noise_scale)``, also when ``ds`` is
+    None (not opened yet)."""
+    if ds is not None and hasattr(ds, "set_noise_scale"):
+        ds.set_noise_scale(noise_scale)
+        return ds
+    return reopen(noise_scale)
 
 
 def train(
@@ -188,8 +189,14 @@ def train(
     else:
         net = model
 
-    train_ds = open_split(data, "train", cfg.model, noise_scale=1.0, seed=tcfg.seed,
+    def open_train(noise_scale):
+        return open_split(data, "train", cfg.model, noise_scale=noise_scale, seed=tcfg.seed,
                           rotation_range_deg=tcfg.rotation_range_deg)  # fmt: skip
+
+    def open_val(noise_scale):
+        return open_split(data, "val", cfg.model, noise_scale=noise_scale, seed=EVAL_SEED)
+
+    train_ds = open_train(1.0)
     n_items = len(train_ds)
     epoch_size = tcfg.epoch_size or n_items
     per_rank_batch = tcfg.batch_size
@@ -200,7 +207,6 @@ def train(
     sampler = EpochSampler(n_items, epoch_size, tcfg.seed, rank, world)
     recent = deque(maxlen=100)
     current_noise = None
-    ds = train_ds
     bar = tqdm(
         total=total_steps, initial=step, disable=not progress or rank != 0, dynamic_ncols=True
     )
@@ -220,23 +226,11 @@ def train(
             sch = schedule(cfg, epoch)
             if sch["noise_scale"] != current_noise:
                 current_noise = sch["noise_scale"]
-                if hasattr(train_ds, "set_noise_scale"):
-                    train_ds.set_noise_scale(current_noise)
-                    ds = train_ds
-                else:
-                    ds = open_split(
-                        data,
-                        "train",
-                        cfg.model,
-                        noise_scale=current_noise,
-                        seed=tcfg.seed,
-                        rotation_range_deg=tcfg.rotation_range_deg,
-                    )
-                    train_ds = ds
+                train_ds = _at_noise(train_ds, current_noise, open_train)
             for group in opt.param_groups:
                 group["lr"] = sch["lr"]
             # Items depend only on (seed, index, noise): the step fixes the batch exactly.
-            batch = collate([ds[int(i)] for i in idx_epoch[pos : pos + per_rank_batch]])
+            batch = collate([train_ds[int(i)] for i in idx_epoch[pos : pos + per_rank_batch]])
             if step == 0:
                 check_batch(batch, cfg.model, data)
             pos += per_rank_batch
@@ -288,7 +282,7 @@ def train(
                 and end_of_epoch
                 and (step // steps_per_epoch) % tcfg.val_every_epochs == 0
             ):
-                val_ds = _val_split(data, cfg, current_noise, val_ds)
+                val_ds = _at_noise(val_ds, current_noise, open_val)
                 last_val = validate(model, val_ds, tcfg.val_samples, tcfg.batch_size)
                 rows[-1]["val_median_m"] = f"{last_val:.4f}"
                 if last_val < best_val:  # keep the best-on-val weights beside the latest

@@ -88,6 +88,19 @@ def add_eval_args(p: argparse.ArgumentParser) -> None:
         default=180.0,
         help="unknown orientation: headings drawn uniform in +-this (VIGOR: 180)",
     )
+    p.add_argument(
+        "--heading-select",
+        default="correlation",
+        choices=["correlation", "score", "residual"],
+        help="unknown orientation: the hypothesis kept is the one with the largest feature "
+        "correlation at its answer (default), mean confidence, or smallest Procrustes variance",
+    )
+    p.add_argument(
+        "--no-heading-refine",
+        action="store_true",
+        help="unknown orientation: keep the chosen hypothesis's answer (no second pass with "
+        "the panorama rolled to the chosen heading)",
+    )
     p.add_argument("--method", default="network", choices=["network", "ipm-ncc"])
     p.add_argument("--limit", type=int, default=None, help="at most N frames")
     p.add_argument(

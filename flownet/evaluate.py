@@ -40,58 +40,95 @@ def roll_to_yaw_rad(roll_px, width_px: int):
     return 2 * np.pi * np.asarray(roll_px, dtype=float) / width_px
 
 
+def roll_columns(images: torch.Tensor, roll_px) -> torch.Tensor:
+    """``torch.roll(images[b], roll_px[b], dims=-1)`` for each frame ``b`` of the batch."""
+    W = images.shape[-1]
+    r = torch.as_tensor(np.asarray(roll_px), dtype=torch.long).view(-1, 1)
+    cols = (torch.arange(W).view(1, -1) - r) % W  # (B, W): out[..., j] = in[..., j - r]
+    index = cols.view(-1, 1, 1, W).expand(-1, images.shape[1], images.shape[2], -1)
+    return torch.gather(images, -1, index.to(images.device))
+
+
+HEADING_SELECTS = ("correlation", "score", "residual")
+
+
 @torch.no_grad()
 def heading_search(model, ground, K, camera_height_m, satellite, n_hypotheses: int,
-                   iters=None, select: str = "score") -> dict:  # fmt: skip
+                   iters=None, select: str = "correlation", refine: bool = True) -> dict:  # fmt: skip
     """Unknown orientation: run the network on ``n_hypotheses`` rolls of each panorama and keep
-    the best per frame.
+    the best per frame; then (``refine``) run it once more on the panorama rolled so that the
+    chosen heading is aligned.
 
     Hypothesis k rolls the panorama right by ``r_k`` columns (:func:`hypothesis_rolls`), which
     turns the camera's yaw by ``d_k = 2 pi r_k / W``; the network estimates the rolled camera's
     pose ``(f, l, yaw_k)``, so the original camera is at ``(f, l, yaw_k - d_k)`` (a roll about
     the panorama's own centre moves no pixel's ground point: the position is unchanged). The
-    best hypothesis has the highest score (mean confidence over the seen BEV cells,
-    ``select="score"``) or the smallest position variance of the Procrustes fit
-    (``select="residual"``). Returns ``pose`` (B, 3) float64 with the recovered yaw, ``cov_raw``,
-    ``n_eff``, ``score``, ``valid`` of the chosen hypothesis, ``best`` (B,) its index, and
-    ``scores``, ``yaws_rad`` (B, N) of every hypothesis.
+    best hypothesis has the largest feature agreement at its answer
+    (:func:`~flownet.inference.matched_correlation`, ``select="correlation"``), the highest
+    mean confidence over the seen BEV cells (``"score"``) or the smallest position variance of
+    the Procrustes fit (``"residual"``). A hypothesis is up to ``pi / N`` off the network's
+    trained range; the refinement pass puts the chosen heading at the centre of it, so the
+    final answer is the aligned network's. Returns ``pose`` (B, 3) float64 with the recovered
+    yaw, ``cov_raw``, ``n_eff``, ``score``, ``valid`` (of the refined pass, or of the chosen
+    hypothesis), ``best`` (B,) its index, ``pose_search`` (B, 3) the chosen hypothesis's pose,
+    and ``scores``, ``merits``, ``yaws_rad`` (B, N) of every hypothesis.
     """
-    from .inference import frame_scores
+    from .inference import frame_scores, matched_correlation
 
+    if select not in HEADING_SELECTS:
+        raise ValueError(f"select must be one of {HEADING_SELECTS}, got {select!r}")
     W = ground.shape[-1]
     rolls = hypothesis_rolls(W, n_hypotheses)
-    poses, covs, neffs, scores, valids = [], [], [], [], []
-    for r in rolls:
-        out = model(torch.roll(ground, r, dims=-1), K, camera_height_m, satellite, iters=iters)
+
+    def one_pass(images, roll_px):
+        out = model(images, K, camera_height_m, satellite, iters=iters)
         pose = out["pose"].detach().to(torch.float64).numpy().copy()
-        pose[:, 2] = wrap_angle(pose[:, 2] - roll_to_yaw_rad(r, W))
+        pose[:, 2] = wrap_angle(pose[:, 2] - roll_to_yaw_rad(roll_px, W))
+        S = np.asarray(frame_scores(out), float)
+        if select == "correlation":
+            merit = matched_correlation(out, model.cfg)
+        elif select == "score":
+            merit = S
+        else:
+            cov = out["cov_raw"].numpy()
+            merit = -(cov[:, 0, 0] + cov[:, 1, 1])
+        return pose, out["cov_raw"].numpy(), out["n_eff"].numpy(), S, merit, out
+
+    poses, covs, neffs, scores, merits, valids = [], [], [], [], [], []
+    for r in rolls:
+        pose, cov, neff, S, merit, out = one_pass(torch.roll(ground, r, dims=-1), r)
         poses.append(pose)
-        covs.append(out["cov_raw"].numpy())
-        neffs.append(out["n_eff"].numpy())
-        scores.append(np.asarray(frame_scores(out), float))
+        covs.append(cov)
+        neffs.append(neff)
+        scores.append(S)
+        merits.append(np.asarray(merit, float))
         valids.append(out["pose_valid"][:, -1].numpy())
     P, C = np.stack(poses, 1), np.stack(covs, 1)  # (B, N, 3), (B, N, 3, 3)
-    S, V = np.stack(scores, 1), np.stack(valids, 1).astype(bool)
-    if select == "score":
-        merit = S
-    elif select == "residual":
-        merit = -(C[..., 0, 0] + C[..., 1, 1])
-    else:
-        raise ValueError(f"select must be 'score' or 'residual', got {select!r}")
-    merit = np.where(V & np.isfinite(merit), merit, -np.inf)
-    best = np.argmax(merit, axis=1)
+    S, V, M = np.stack(scores, 1), np.stack(valids, 1).astype(bool), np.stack(merits, 1)
+    best = np.argmax(np.where(V & np.isfinite(M), M, -np.inf), axis=1)
     b = np.arange(len(best))
-    return {
+    res = {
         "pose": P[b, best],
         "cov_raw": C[b, best],
         "n_eff": np.stack(neffs, 1)[b, best],
         "score": S[b, best],
         "valid": V[b, best],
         "best": best,
+        "pose_search": P[b, best],
         "scores": S,
+        "merits": M,
         "yaws_rad": P[..., 2],
         "rolls_px": np.asarray(rolls),
     }
+    if refine:
+        # The roll whose turn d = 2 pi r / W cancels the chosen yaw (d = -yaw): aligned.
+        r = -np.round(res["pose_search"][:, 2] * W / (2 * np.pi)).astype(int)
+        pose, cov, neff, S_ref, _, out = one_pass(roll_columns(ground, r), r)
+        ok = out["pose_valid"][:, -1].numpy().astype(bool) & res["valid"]
+        res.update(pose=np.where(ok[:, None], pose, res["pose"]),
+                   cov_raw=np.where(ok[:, None, None], cov, res["cov_raw"]),
+                   n_eff=np.where(ok, neff, res["n_eff"]), score=np.where(ok, S_ref, res["score"]))  # fmt: skip
+    return res
 
 
 def frame_indices(n_total: int, limit=None, every: int = 1) -> list[int]:
@@ -103,7 +140,8 @@ def frame_indices(n_total: int, limit=None, every: int = 1) -> list[int]:
 @torch.no_grad()
 def predict_split(model, cfg: FlownetConfig, data: str, split: str, limit=None, batch_size=4,
                   iters=None, progress=True, keep_outputs: int = 0, every: int = 1,
-                  rotation_range_deg: float = 0.0, heading_hypotheses: int = 0):  # fmt: skip
+                  rotation_range_deg: float = 0.0, heading_hypotheses: int = 0,
+                  heading_select: str = "correlation", heading_refine: bool = True):  # fmt: skip
     """Run the network over a split: arrays T_pred, T_true, cov_shape, score, valid.
 
     ``rotation_range_deg`` rolls each panorama by a random heading (reproducible per frame);
@@ -125,7 +163,8 @@ def predict_split(model, cfg: FlownetConfig, data: str, split: str, limit=None, 
         check_batch(batch, cfg.model, data)
         args = (batch["ground"], batch["K"], batch["camera_height_m"], batch["satellite"])
         if heading_hypotheses:
-            hs = heading_search(model, *args, n_hypotheses=heading_hypotheses, iters=iters)
+            hs = heading_search(model, *args, n_hypotheses=heading_hypotheses, iters=iters,
+                                select=heading_select, refine=heading_refine)  # fmt: skip
             preds.append(hs["pose"])
             covs.append(shaped_covariance(hs["cov_raw"], hs["n_eff"]))
             scores.append(hs["score"])
@@ -169,7 +208,8 @@ def evaluate(model, cfg, data, split, limit=None, batch_size=4, iters=None, cali
              calibration_frames=256, calibration: Calibration | None = None, viz=0, out_dir=None,
              progress=True, extra: dict | None = None,
              every: int = 1, rotation_range_deg: float = 0.0,
-             heading_hypotheses: int = 0, name: str | None = None):  # fmt: skip
+             heading_hypotheses: int = 0, name: str | None = None,
+             heading_select: str = "correlation", heading_refine: bool = True):  # fmt: skip
     """The table (+ coverage with a scale fitted on ``calibrate_on``) for one split.
 
     ``name`` labels the outputs (``metrics_<name>.json``; default the split)."""
@@ -186,6 +226,8 @@ def evaluate(model, cfg, data, split, limit=None, batch_size=4, iters=None, cali
         every=every,
         rotation_range_deg=rotation_range_deg,
         heading_hypotheses=heading_hypotheses,
+        heading_select=heading_select,
+        heading_refine=heading_refine,
     )
     ok = res["valid"].astype(bool)
     errs = pose_errors(res["T_pred"][ok], res["T_true"][ok])
@@ -194,7 +236,10 @@ def evaluate(model, cfg, data, split, limit=None, batch_size=4, iters=None, cali
     table["seconds_per_frame"] = res["seconds_per_frame"]
     result = {"split": split, "name": name or split, "table": table, "every": every,
               "limit": limit, "rotation_range_deg": rotation_range_deg,
-              "heading_hypotheses": heading_hypotheses, **(extra or {})}  # fmt: skip
+              "heading_hypotheses": heading_hypotheses,
+              **({"heading_select": heading_select, "heading_refine": heading_refine}
+                 if heading_hypotheses else {}),
+              **(extra or {})}  # fmt: skip
     if calibration is None and calibrate_on:
         cal = predict_split(
             model,
@@ -207,6 +252,8 @@ def evaluate(model, cfg, data, split, limit=None, batch_size=4, iters=None, cali
             progress,
             rotation_range_deg=rotation_range_deg,
             heading_hypotheses=heading_hypotheses,
+            heading_select=heading_select,
+            heading_refine=heading_refine,
         )
         v = cal["valid"].astype(bool)
         calibration = fit_calibration(cal["cov_shape"][v], cal["T_pred"][v], cal["T_true"][v])
@@ -286,6 +333,8 @@ def evaluate_cli(args) -> dict:
             calibration_frames=args.calibration_frames, calibration=calibration, viz=args.viz,
             out_dir=args.out, every=args.every, rotation_range_deg=run["rotation_range_deg"],
             heading_hypotheses=run["heading_hypotheses"], name=run["name"],
+            heading_select=getattr(args, "heading_select", "correlation"),
+            heading_refine=not getattr(args, "no_heading_refine", False),
             extra={"inference_ablation": list(getattr(args, "inference_ablation", []))},
         )  # fmt: skip
     first = next(iter(results.values()))

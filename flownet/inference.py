@@ -91,6 +91,32 @@ def predict(model, ground, K, camera_height_m, satellite, m_per_px, iters: int |
     return preds
 
 
+def matched_correlation(out: dict, cfg) -> np.ndarray:
+    """Per frame: the mean level-0 correlation between each seen BEV cell's feature and the
+    satellite feature where the estimated pose puts that cell (bilinear; 0 outside the patch).
+
+    The network's confidence is trained to say how well a flow vector can be trusted, not
+    whether the whole answer is right: from a panorama rolled by a wrong heading it still
+    claims high confidence (the heading search picked the right one of 16 for 16 % of 50
+    synthetic test frames). The appearance agreement at the rigid answer does distinguish
+    them (52 %: docs/flownet.md, unknown orientation). ``cfg`` is the ``ModelConfig``."""
+    import torch.nn.functional as F
+
+    from .bev import grid_points_body
+    from .gt_flow import body_to_pixels, transform_points_2d
+
+    n, m, c = cfg.grid_cells, cfg.m_per_cell, cfg.grid_centre_cells
+    pose = out["pose"].detach().to(torch.float32)
+    B = pose.shape[0]
+    p = grid_points_body(n, m, pose.device, torch.float32, c)
+    uv = body_to_pixels(transform_points_2d(pose, p), n, m, c)  # (B, n, n, 2) in cells
+    grid = (2.0 * uv / (n - 1) - 1.0).reshape(B * n * n, 1, 1, 2)
+    volume = out["corr0"].reshape(B * n * n, 1, n, n).to(torch.float32)
+    corr = F.grid_sample(volume, grid, align_corners=True, padding_mode="zeros").reshape(B, -1)
+    mask = out["mask_cells"][:, 0].reshape(B, -1).to(torch.float32)
+    return ((corr * mask).sum(1) / mask.sum(1).clamp(min=1.0)).numpy()
+
+
 def frame_scores(out: dict) -> np.ndarray:
     """Score in [0, 1]: mean confidence over the seen BEV cells at the last iteration."""
     conf = out["confidence_cells"][:, 0]

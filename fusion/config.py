@@ -154,9 +154,20 @@ class OdometryConfig(StrictModel):
 
 
 class SolverConfig(StrictModel):
+    """Levenberg-Marquardt's limits, and how the batch's marginal covariances are taken.
+
+    ``marginals: kernel`` linearizes the robust cross-view factors with their kernel's weight
+    at the answer (gtsam's default): a good row 1-2 sigma off then counts as 0.9-0.6 of a row,
+    so the marginals are wider than the data warrant (drive 0027: normalised errors of 0.64 /
+    0.73 sigma). ``inliers`` takes them conditioned on the kernel's decision: rows within
+    ``inlier_chi2`` (Mahalanobis, squared, 3 dof, with the row's claimed covariance) of the
+    answer count in full, the others not at all."""
+
     max_iterations: int = Field(100, ge=1)
     relative_error_tol: float = Field(1e-6, gt=0.0)
     absolute_error_tol: float = Field(1e-6, gt=0.0)
+    marginals: Literal["kernel", "inliers"] = "inliers"
+    inlier_chi2: float = Field(16.27, gt=0.0)  # 3 dof, 99.9 %: the online gate's figure
 
 
 class CrossviewGateConfig(StrictModel):

@@ -417,8 +417,12 @@ def initial_estimate(m: Measurements) -> np.ndarray:
 
 
 def build_graph(m: Measurements, cfg: FusionConfig, init: np.ndarray, *, crossview_kernel=None,
-                use_gps: bool = True, use_crossview: bool = True):  # fmt: skip
-    """The whole drive's factor graph and initial values (from the pose array ``init``)."""
+                use_gps: bool = True, use_crossview: bool = True,
+                crossview_keep: np.ndarray | None = None):  # fmt: skip
+    """The whole drive's factor graph and initial values (from the pose array ``init``).
+
+    ``crossview_keep`` (K,) bool leaves the other cross-view rows out (their chain weights
+    stay those of all rows: a row left out is one judged an outlier, not one never made)."""
     ff = FactorFactory(cfg)
     graph = gtsam.NonlinearFactorGraph()
     values = gtsam.Values()
@@ -439,10 +443,12 @@ def build_graph(m: Measurements, cfg: FusionConfig, init: np.ndarray, *, crossvi
         # Cross-view errors are correlated between neighbouring frames: the exact AR(1)
         # chain (unary terms with their weights, pair terms on the change of error).
         k_u, k_p = ff.crossview_chain(m.t_s[m.cv_frame])
+        keep = np.ones(m.cv_frame.size, bool) if crossview_keep is None else crossview_keep
         for k in range(m.cv_frame.size):
-            graph.add(ff.crossview(int(m.cv_frame[k]), m.cv_pose[k], m.cv_cov[k],
-                                   crossview_kernel, float(k_u[k])))  # fmt: skip
-            if k > 0 and np.isfinite(k_p[k - 1]):
+            if keep[k]:
+                graph.add(ff.crossview(int(m.cv_frame[k]), m.cv_pose[k], m.cv_cov[k],
+                                       crossview_kernel, float(k_u[k])))  # fmt: skip
+            if k > 0 and np.isfinite(k_p[k - 1]) and keep[k - 1] and keep[k]:
                 graph.add(ff.crossview_pair(int(m.cv_frame[k - 1]), int(m.cv_frame[k]),
                                             m.cv_pose[k - 1], m.cv_pose[k], m.cv_cov[k - 1],
                                             m.cv_cov[k], float(k_p[k - 1]), crossview_kernel))  # fmt: skip
@@ -466,6 +472,16 @@ def build_graph(m: Measurements, cfg: FusionConfig, init: np.ndarray, *, crossvi
                 total = float(np.hypot(ep.sigma_white_m, ep.sigma_bias_m))
                 graph.add(ff.gps_white(ep.frame, ep.xy, total, ep.delta, float(init[ep.frame, 2])))
     return graph, values
+
+
+def crossview_mahalanobis2(m: Measurements, cfg: FusionConfig, values) -> np.ndarray:
+    """Squared Mahalanobis distance (K,) of each cross-view row from the estimate in
+    ``values``, with the row's claimed covariance (no kernel, no AR(1) weight)."""
+    ff = FactorFactory(cfg)
+    return np.array([
+        2.0 * ff.crossview(int(i), pose, cov, "none").error(values)
+        for i, pose, cov in zip(m.cv_frame, m.cv_pose, m.cv_cov, strict=True)
+    ])  # fmt: skip
 
 
 def poses_from_values(values, n: int) -> np.ndarray:

@@ -21,7 +21,7 @@ from sequences.errors import SatfuseError
 
 from .calibration import batch_scale, rescale_measurements
 from .config import FusionConfig
-from .graph import X, build_graph, initial_estimate, poses_from_values
+from .graph import X, build_graph, crossview_mahalanobis2, initial_estimate, poses_from_values
 from .inputs import Measurements
 
 
@@ -109,8 +109,16 @@ def smooth(
     err1 = graph.error(result)
     cov = None
     if marginals:
+        marg_graph = graph
+        if cfg.solver.marginals == "inliers" and kernel != "none" and mm.cv_frame.size:
+            # Conditioned on the kernel's decision (SolverConfig): inliers in full, the
+            # outliers out.
+            inlier = crossview_mahalanobis2(mm, cfg, result) <= cfg.solver.inlier_chi2
+            marg_graph, _ = build_graph(mm, cfg, init, crossview_kernel="none",
+                                        crossview_keep=inlier)  # fmt: skip
+            info["marginal_outlier_rows"] = int((~inlier).sum())
         try:
-            marg = gtsam.Marginals(graph, result)
+            marg = gtsam.Marginals(marg_graph, result)
             cov = np.stack([marg.marginalCovariance(X(i)) for i in range(m.n_frames)])
         except RuntimeError as exc:
             raise SatfuseError(f"marginal covariances failed ({_first_line(exc)})") from None

@@ -16,7 +16,15 @@ from flownet.bev import (
     sample_panorama,
 )
 from flownet.config import ModelConfig, model_config_hash, tiny_config
-from flownet.evaluate import eval_runs, heading_search, hypothesis_rolls, roll_to_yaw_rad
+from flownet.evaluate import (
+    eval_runs,
+    heading_search,
+    hypothesis_rolls,
+    roll_columns,
+    roll_to_yaw_rad,
+)
+from flownet.gt_flow import body_to_pixels, transform_points_2d
+from flownet.inference import matched_correlation
 from flownet.metrics import format_paper_table, summary_table
 from flownet.model import DenseFlowNet
 
@@ -163,8 +171,13 @@ def test_heading_search_recovers_the_yaw_over_the_full_circle():
     for i, y in enumerate(yaws_deg):
         # camera turned y deg ccw: the prior's forward axis appears y deg to the right
         ground[i, 0, :, round((Wp - 1) / 2 + y / 360 * Wp) % Wp] = 1.0
-    res = heading_search(_FakeNet(), ground, torch.eye(3).expand(5, 3, 3), torch.ones(5),
-                         torch.zeros(5, 3, 8, 8), n_hypotheses=8)  # fmt: skip
+    args = (ground, torch.eye(3).expand(5, 3, 3), torch.ones(5), torch.zeros(5, 3, 8, 8))
+    res = heading_search(_FakeNet(), *args, n_hypotheses=8, select="score")
+    # without the refinement pass: the chosen hypothesis's own answer, the same here (the fake
+    # answers exactly within its range)
+    plain = heading_search(_FakeNet(), *args, n_hypotheses=8, select="score", refine=False)
+    np.testing.assert_allclose(plain["pose"], plain["pose_search"])
+    np.testing.assert_allclose(res["pose_search"], plain["pose"])
     got = np.degrees(res["pose"][:, 2])
     err = np.abs((got - np.array(yaws_deg) + 180) % 360 - 180)
     assert err.max() <= 360 / Wp / 2 + 1e-6  # within half a column (rounding of the marker)
@@ -183,10 +196,44 @@ def test_heading_search_on_the_real_network_shapes():
     net = DenseFlowNet(cfg).eval()
     res = heading_search(net, torch.rand(2, 3, 32, 64), torch.eye(3).expand(2, 3, 3),
                          torch.full((2,), 1.65), torch.rand(2, 3, 64, 64), n_hypotheses=4,
-                         select="residual")  # fmt: skip
+                         refine=False)  # fmt: skip
     assert res["pose"].shape == (2, 3) and res["best"].shape == (2,)
     k = res["best"]
     np.testing.assert_allclose(res["pose"][:, 2], res["yaws_rad"][np.arange(2), k])
+    np.testing.assert_array_equal(k, np.argmax(res["merits"], 1))
+    with pytest.raises(ValueError, match="select"):
+        heading_search(net, torch.rand(1, 3, 32, 64), torch.eye(3)[None], torch.ones(1),
+                       torch.rand(1, 3, 64, 64), n_hypotheses=2, select="bogus")  # fmt: skip
+
+
+def test_roll_columns_rolls_each_frame_by_its_own_amount():
+    x = torch.rand(3, 2, 4, 10)
+    out = roll_columns(x, [0, 3, -4])
+    for b, r in enumerate([0, 3, -4]):
+        torch.testing.assert_close(out[b], torch.roll(x[b], r, dims=-1))
+
+
+def test_matched_correlation_prefers_the_pose_whose_matches_the_volume_peaks_at():
+    cfg = tiny_config().model
+    n, m, c = cfg.grid_cells, cfg.m_per_cell, cfg.grid_centre_cells
+    T_true = torch.tensor([[1.5 * m, -0.7 * m, 0.15]])
+    p = grid_points_body(n, m, None, torch.float32, c)
+    uv = body_to_pixels(transform_points_2d(T_true, p), n, m, c).reshape(-1, 2)  # (n*n, 2)
+    jj, ii = torch.meshgrid(torch.arange(n), torch.arange(n), indexing="xy")
+    d2 = (jj.reshape(1, n, n) - uv[:, 0, None, None]) ** 2 + (
+        ii.reshape(1, n, n) - uv[:, 1, None, None]
+    ) ** 2
+    volume = torch.exp(-d2 / 2.0).reshape(n * n, 1, n, n)  # each cell's match peaks at uv
+    mask = torch.ones(1, 1, n, n)
+    mask[..., : n // 4, :] = 0.0  # unseen cells do not count
+
+    def score(T):
+        return matched_correlation({"pose": T, "corr0": volume, "mask_cells": mask}, cfg)[0]
+
+    s_true = score(T_true)
+    assert s_true > 0.6  # bilinear samples of a unit peak, seen cells inside the patch
+    assert score(T_true + torch.tensor([[2.0 * m, 0.0, 0.0]])) < 0.5 * s_true
+    assert score(T_true + torch.tensor([[0.0, 0.0, 0.5]])) < 0.7 * s_true
 
 
 def test_eval_runs_bookkeeping():

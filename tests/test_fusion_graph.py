@@ -97,6 +97,30 @@ def test_robust_kernel_resists_gross_failures():
     assert res["none"][1] > dirty  # without a kernel the failures pull the track off
 
 
+def test_inlier_marginals_leave_out_the_failures_and_count_the_good_rows_in_full():
+    """SolverConfig.marginals: conditioned on the kernel's decision, the marginals are those
+    of a Gaussian graph of the inlier rows (the injected failures left out), narrower than
+    the kernel-weighted ones and still covering the truth."""
+    base = synthetic_measurements(600, seed=5, crossview_preset="kitti_same_area")
+    rng = np.random.default_rng(1)
+    bad = base.cv_pose.copy()
+    idx = rng.choice(bad.shape[0], bad.shape[0] // 10, replace=False)
+    bad[idx, :2] += rng.choice([-1.0, 1.0], (idx.size, 2)) * rng.uniform(8, 20, (idx.size, 2))
+    from dataclasses import replace
+
+    m = replace(base, cv_pose=bad)
+    runs = {mode: smooth(m, _cfg(solver={"marginals": mode})) for mode in ("kernel", "inliers")}
+    np.testing.assert_allclose(runs["inliers"].poses, runs["kernel"].poses)  # same answer
+    n_out = runs["inliers"].info["marginal_outlier_rows"]
+    assert idx.size <= n_out <= idx.size + 0.1 * bad.shape[0]  # the failures, few good rows
+    assert "marginal_outlier_rows" not in runs["kernel"].info
+    tr = {k: np.trace(r.cov_xy_world(), axis1=1, axis2=2) for k, r in runs.items()}
+    assert np.all(tr["inliers"] <= tr["kernel"] * (1 + 1e-6))
+    assert np.median(tr["inliers"]) < 0.95 * np.median(tr["kernel"])
+    cov = coverage_95(runs["inliers"].poses, runs["inliers"].cov_xy_world(), m.truth)
+    assert 0.85 <= cov <= 1.0
+
+
 def test_unanchored_graph_is_one_clear_error():
     m = synthetic_measurements(50, seed=0, crossview_preset=None).without_gps()
     with pytest.raises(SatfuseError, match="not anchored"):

@@ -96,10 +96,12 @@ def add_eval_args(p: argparse.ArgumentParser) -> None:
         "correlation at its answer (default), mean confidence, or smallest Procrustes variance",
     )
     p.add_argument(
-        "--no-heading-refine",
-        action="store_true",
-        help="unknown orientation: keep the chosen hypothesis's answer (no second pass with "
-        "the panorama rolled to the chosen heading)",
+        "--heading-refine",
+        type=int,
+        default=1,
+        help="unknown orientation: the best K hypotheses are run again with the panorama "
+        "rolled to their heading, and the best of those answers is kept (0: the best "
+        "hypothesis's own answer)",
     )
     p.add_argument("--method", default="network", choices=["network", "ipm-ncc"])
     p.add_argument("--limit", type=int, default=None, help="at most N frames")

@@ -54,10 +54,10 @@ HEADING_SELECTS = ("correlation", "score", "residual")
 
 @torch.no_grad()
 def heading_search(model, ground, K, camera_height_m, satellite, n_hypotheses: int,
-                   iters=None, select: str = "correlation", refine: bool = True) -> dict:  # fmt: skip
-    """Unknown orientation: run the network on ``n_hypotheses`` rolls of each panorama and keep
-    the best per frame; then (``refine``) run it once more on the panorama rolled so that the
-    chosen heading is aligned.
+                   iters=None, select: str = "correlation", refine: int = 1) -> dict:  # fmt: skip
+    """Unknown orientation: run the network on ``n_hypotheses`` rolls of each panorama, then
+    once more for each of the ``refine`` best, on the panorama rolled so that the candidate's
+    heading is aligned, and keep the best refined answer per frame.
 
     Hypothesis k rolls the panorama right by ``r_k`` columns (:func:`hypothesis_rolls`), which
     turns the camera's yaw by ``d_k = 2 pi r_k / W``; the network estimates the rolled camera's
@@ -66,12 +66,13 @@ def heading_search(model, ground, K, camera_height_m, satellite, n_hypotheses: i
     best hypothesis has the largest feature agreement at its answer
     (:func:`~flownet.inference.matched_correlation`, ``select="correlation"``), the highest
     mean confidence over the seen BEV cells (``"score"``) or the smallest position variance of
-    the Procrustes fit (``"residual"``). A hypothesis is up to ``pi / N`` off the network's
-    trained range; the refinement pass puts the chosen heading at the centre of it, so the
-    final answer is the aligned network's. Returns ``pose`` (B, 3) float64 with the recovered
-    yaw, ``cov_raw``, ``n_eff``, ``score``, ``valid`` (of the refined pass, or of the chosen
-    hypothesis), ``best`` (B,) its index, ``pose_search`` (B, 3) the chosen hypothesis's pose,
-    and ``scores``, ``merits``, ``yaws_rad`` (B, N) of every hypothesis.
+    the Procrustes fit (``"residual"``), the same measure ranking the refined candidates. A
+    hypothesis is up to ``pi / N`` off the network's trained range; a refinement pass puts a
+    candidate's heading at the centre of it, so the final answer is the aligned network's
+    (``refine=0``: the best hypothesis's own answer). Returns ``pose`` (B, 3) float64 with
+    the recovered yaw, ``cov_raw``, ``n_eff``, ``score``, ``valid`` of the answer, ``best``
+    (B,) the index of its hypothesis, ``pose_search`` (B, 3) that hypothesis's pose, and
+    ``scores``, ``merits``, ``yaws_rad`` (B, N) of every hypothesis.
     """
     from .inference import frame_scores, matched_correlation
 
@@ -94,40 +95,47 @@ def heading_search(model, ground, K, camera_height_m, satellite, n_hypotheses: i
             merit = -(cov[:, 0, 0] + cov[:, 1, 1])
         return pose, out["cov_raw"].numpy(), out["n_eff"].numpy(), S, merit, out
 
-    poses, covs, neffs, scores, merits, valids = [], [], [], [], [], []
-    for r in rolls:
-        pose, cov, neff, S, merit, out = one_pass(torch.roll(ground, r, dims=-1), r)
-        poses.append(pose)
-        covs.append(cov)
-        neffs.append(neff)
-        scores.append(S)
-        merits.append(np.asarray(merit, float))
-        valids.append(out["pose_valid"][:, -1].numpy())
-    P, C = np.stack(poses, 1), np.stack(covs, 1)  # (B, N, 3), (B, N, 3, 3)
-    S, V, M = np.stack(scores, 1), np.stack(valids, 1).astype(bool), np.stack(merits, 1)
-    best = np.argmax(np.where(V & np.isfinite(M), M, -np.inf), axis=1)
-    b = np.arange(len(best))
-    res = {
-        "pose": P[b, best],
-        "cov_raw": C[b, best],
-        "n_eff": np.stack(neffs, 1)[b, best],
-        "score": S[b, best],
-        "valid": V[b, best],
-        "best": best,
-        "pose_search": P[b, best],
-        "scores": S,
-        "merits": M,
-        "yaws_rad": P[..., 2],
-        "rolls_px": np.asarray(rolls),
-    }
-    if refine:
-        # The roll whose turn d = 2 pi r / W cancels the chosen yaw (d = -yaw): aligned.
-        r = -np.round(res["pose_search"][:, 2] * W / (2 * np.pi)).astype(int)
-        pose, cov, neff, S_ref, _, out = one_pass(roll_columns(ground, r), r)
-        ok = out["pose_valid"][:, -1].numpy().astype(bool) & res["valid"]
-        res.update(pose=np.where(ok[:, None], pose, res["pose"]),
-                   cov_raw=np.where(ok[:, None, None], cov, res["cov_raw"]),
-                   n_eff=np.where(ok, neff, res["n_eff"]), score=np.where(ok, S_ref, res["score"]))  # fmt: skip
+    def stacked(results):
+        """(B, N, ...) arrays of pose, cov, n_eff, score, merit, valid over passes."""
+        rows = [(*r[:5], r[5]["pose_valid"][:, -1].numpy()) for r in results]
+        cols = list(zip(*rows, strict=True))
+        P, C, E, S, M, V = (np.stack(c, 1) for c in cols)
+        return P, C, E, S, M.astype(float), V.astype(bool)
+
+    def pick(M, V):
+        return np.argmax(np.where(V & np.isfinite(M), M, -np.inf), axis=1)
+
+    P, C, E, S, M, V = stacked([one_pass(torch.roll(ground, r, dims=-1), r) for r in rolls])
+    b = np.arange(P.shape[0])
+    best = pick(M, V)
+    res = {"best": best, "scores": S, "merits": M, "yaws_rad": P[..., 2],
+           "rolls_px": np.asarray(rolls)}  # fmt: skip
+    if refine > 0:
+        # The top candidates again, each rolled so that its heading is aligned (a roll whose
+        # turn d = 2 pi r / W cancels the candidate's yaw); the final answer is the refined
+        # candidate the features agree with best. On 50 synthetic test frames the right
+        # heading (nearest hypothesis) ranked first for 56 % and in the top 3 for 90 %, but
+        # re-ranking the top 3 after refinement chose no better than the first alone.
+        top = np.argsort(-np.where(V & np.isfinite(M), M, -np.inf), axis=1)[:, :refine]
+        passes = []
+        for j in range(top.shape[1]):
+            r = -np.round(P[b, top[:, j], 2] * W / (2 * np.pi)).astype(int)
+            passes.append(one_pass(roll_columns(ground, r), r))
+        Pr, Cr, Er, Sr, Mr, Vr = stacked(passes)
+        Vr &= V[b[:, None], top]
+        j = pick(Mr, Vr)
+        best = top[b, j]
+        res.update(best=best, pose=Pr[b, j], cov_raw=Cr[b, j], n_eff=Er[b, j], score=Sr[b, j],
+                   valid=Vr[b, j] | V[b, best])  # fmt: skip
+        # a refined pass that failed (degenerate weights) falls back to the search's answer
+        bad = ~Vr[b, j]
+        if bad.any():
+            res["pose"][bad], res["cov_raw"][bad] = P[b, best][bad], C[b, best][bad]
+            res["n_eff"][bad], res["score"][bad] = E[b, best][bad], S[b, best][bad]
+    else:
+        res.update(pose=P[b, best], cov_raw=C[b, best], n_eff=E[b, best], score=S[b, best],
+                   valid=V[b, best])  # fmt: skip
+    res["pose_search"] = P[b, best]
     return res
 
 
@@ -141,7 +149,7 @@ def frame_indices(n_total: int, limit=None, every: int = 1) -> list[int]:
 def predict_split(model, cfg: FlownetConfig, data: str, split: str, limit=None, batch_size=4,
                   iters=None, progress=True, keep_outputs: int = 0, every: int = 1,
                   rotation_range_deg: float = 0.0, heading_hypotheses: int = 0,
-                  heading_select: str = "correlation", heading_refine: bool = True):  # fmt: skip
+                  heading_select: str = "correlation", heading_refine: int = 1):  # fmt: skip
     """Run the network over a split: arrays T_pred, T_true, cov_shape, score, valid.
 
     ``rotation_range_deg`` rolls each panorama by a random heading (reproducible per frame);
@@ -209,7 +217,7 @@ def evaluate(model, cfg, data, split, limit=None, batch_size=4, iters=None, cali
              progress=True, extra: dict | None = None,
              every: int = 1, rotation_range_deg: float = 0.0,
              heading_hypotheses: int = 0, name: str | None = None,
-             heading_select: str = "correlation", heading_refine: bool = True):  # fmt: skip
+             heading_select: str = "correlation", heading_refine: int = 1):  # fmt: skip
     """The table (+ coverage with a scale fitted on ``calibrate_on``) for one split.
 
     ``name`` labels the outputs (``metrics_<name>.json``; default the split)."""
@@ -334,7 +342,7 @@ def evaluate_cli(args) -> dict:
             out_dir=args.out, every=args.every, rotation_range_deg=run["rotation_range_deg"],
             heading_hypotheses=run["heading_hypotheses"], name=run["name"],
             heading_select=getattr(args, "heading_select", "correlation"),
-            heading_refine=not getattr(args, "no_heading_refine", False),
+            heading_refine=getattr(args, "heading_refine", 1),
             extra={"inference_ablation": list(getattr(args, "inference_ablation", []))},
         )  # fmt: skip
     first = next(iter(results.values()))

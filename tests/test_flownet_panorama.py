@@ -175,7 +175,7 @@ def test_heading_search_recovers_the_yaw_over_the_full_circle():
     res = heading_search(_FakeNet(), *args, n_hypotheses=8, select="score")
     # without the refinement pass: the chosen hypothesis's own answer, the same here (the fake
     # answers exactly within its range)
-    plain = heading_search(_FakeNet(), *args, n_hypotheses=8, select="score", refine=False)
+    plain = heading_search(_FakeNet(), *args, n_hypotheses=8, select="score", refine=0)
     np.testing.assert_allclose(plain["pose"], plain["pose_search"])
     np.testing.assert_allclose(res["pose_search"], plain["pose"])
     got = np.degrees(res["pose"][:, 2])
@@ -196,11 +196,18 @@ def test_heading_search_on_the_real_network_shapes():
     net = DenseFlowNet(cfg).eval()
     res = heading_search(net, torch.rand(2, 3, 32, 64), torch.eye(3).expand(2, 3, 3),
                          torch.full((2,), 1.65), torch.rand(2, 3, 64, 64), n_hypotheses=4,
-                         refine=False)  # fmt: skip
+                         refine=0)  # fmt: skip
     assert res["pose"].shape == (2, 3) and res["best"].shape == (2,)
     k = res["best"]
     np.testing.assert_allclose(res["pose"][:, 2], res["yaws_rad"][np.arange(2), k])
     np.testing.assert_array_equal(k, np.argmax(res["merits"], 1))
+    # refined: the answer comes from one of the 2 best hypotheses, re-run aligned to it
+    ref = heading_search(net, torch.rand(2, 3, 32, 64), torch.eye(3).expand(2, 3, 3),
+                         torch.full((2,), 1.65), torch.rand(2, 3, 64, 64), n_hypotheses=4,
+                         refine=2)  # fmt: skip
+    top2 = np.argsort(-ref["merits"], 1)[:, :2]
+    assert all(ref["best"][i] in top2[i] for i in range(2))
+    assert ref["pose"].shape == (2, 3) and np.isfinite(ref["pose"]).all()
     with pytest.raises(ValueError, match="select"):
         heading_search(net, torch.rand(1, 3, 32, 64), torch.eye(3)[None], torch.ones(1),
                        torch.rand(1, 3, 64, 64), n_hypotheses=2, select="bogus")  # fmt: skip

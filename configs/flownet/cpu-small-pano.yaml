@@ -5,7 +5,7 @@
 #   (1.65 m camera) is then less than one feature row below the horizon. The encoder sees
 #   1.5x cpu-small's 384 x 128 pixels;
 # - satellite, grid, channels, iterations: cpu-small's (192 px at 0.5 m/px, 24x24 cells of
-#   4 m, 48 channels, 3 training / 6 inference iterations, correlation start, correlation
+#   4 m, 48 channels, 3 GRU iterations, correlation start, correlation
 #   cross-entropy 10), so the pinhole weights initialise it (`--init checkpoints/cpu-small.pt`:
 #   only the BEV projection differs, and it has no weights). Mirroring is valid for panoramas
 #   too (flipping the columns mirrors about the centre column, the heading);
@@ -29,7 +29,7 @@ model:
   motion_dim: 48
   corr_levels: 4
   corr_radius: 4
-  iters: 6
+  iters: 3  # the iterations it trains with: beyond them the GRU drifts (docs/flownet.md)
   refine_res_blocks: 1
   upsample_every_iter: false
   pose_from_full_res: false

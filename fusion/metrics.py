@@ -61,6 +61,33 @@ def coverage_95(est: np.ndarray, cov_xy: np.ndarray, truth: np.ndarray) -> float
     return float(np.mean(m2 <= CHI2_2DOF_95)) if m2.size else float("nan")
 
 
+def error_correlation_s(err: np.ndarray, dt_s: float, max_lag: int = 200) -> float:
+    """Correlation time (s) of a front end's signed error on a regular frame grid: the lag at
+    which its normalised autocorrelation first falls to 1/e (linear between lags), the
+    ``crossview.error_correlation_s`` of a fusion preset. ``err`` (N,) has NaN where a frame
+    has no row or the row is left out (failures, say); pairs count where both ends exist.
+    Returns ``max_lag * dt_s`` when it never falls that far, NaN without two rows."""
+    x = np.asarray(err, dtype=float)
+    ok = np.isfinite(x)
+    if ok.sum() < 2:
+        return float("nan")
+    x = np.where(ok, x - x[ok].mean(), 0.0)
+    var = float(np.mean(x[ok] ** 2))
+    if var <= 0.0:
+        return float("nan")
+    prev = 1.0
+    for lag in range(1, min(max_lag, x.size - 1) + 1):
+        both = ok[:-lag] & ok[lag:]
+        if not both.any():
+            continue
+        r = float(np.mean((x[:-lag] * x[lag:])[both])) / var
+        if r <= math.exp(-1.0):
+            frac = (prev - math.exp(-1.0)) / (prev - r) if prev > r else 1.0
+            return (lag - 1 + frac) * dt_s
+        prev = r
+    return max_lag * dt_s
+
+
 def _r(x: float) -> float:
     return float(round(float(x), 6))
 

@@ -6,7 +6,14 @@ import json
 
 import numpy as np
 
-from fusion.metrics import build_metrics, check_schema, coverage_95, method_metrics, write_metrics
+from fusion.metrics import (
+    build_metrics,
+    check_schema,
+    coverage_95,
+    error_correlation_s,
+    method_metrics,
+    write_metrics,
+)
 from sequences.frames import Datum
 
 
@@ -61,3 +68,18 @@ def test_coverage_95_of_a_consistent_gaussian():
     assert abs(coverage_95(est, cov, truth) - 0.95) < 0.01
     m = method_metrics(est, truth, cov * 0.25)  # overconfident by 2x in sigma
     assert m["coverage_95"] < 0.6
+
+
+def test_error_correlation_time_of_an_ar1_sequence_with_gaps():
+    """An AR(1) error of correlation time tau at 10 Hz, a fifth of its rows missing."""
+    rng = np.random.default_rng(3)
+    dt, tau, n = 0.1, 1.2, 40000
+    rho = np.exp(-dt / tau)
+    e = np.zeros(n)
+    for i in range(1, n):
+        e[i] = rho * e[i - 1] + np.sqrt(1 - rho**2) * rng.normal()
+    e += 5.0  # a bias is not correlation
+    e[rng.random(n) < 0.2] = np.nan
+    assert abs(error_correlation_s(e, dt) - tau) < 0.1 * tau
+    assert error_correlation_s(rng.normal(size=5000), dt) <= dt  # white: within one frame
+    assert np.isnan(error_correlation_s(np.array([1.0, np.nan]), dt))

@@ -3,7 +3,7 @@
 # - ground 384 x 192 (W = 2 H, 0.94 deg per pixel): at stride 8 that is 24 feature rows, 12
 #   below the horizon (7.5 deg each); 256 x 128 leaves 8, and a ground point 10 m away
 #   (1.65 m camera) is then less than one feature row below the horizon. The encoder sees
-#   1.5x cpu-small's 384 x 128 pixels;
+#   1.5x the 384 x 128 pixels of cpu-small stage 5;
 # - satellite, grid, channels, iterations: cpu-small's (192 px at 0.5 m/px, 24x24 cells of
 #   4 m, 48 channels, 3 GRU iterations, correlation start, correlation
 #   cross-entropy 10), so the pinhole weights initialise it (`--init checkpoints/cpu-small.pt`:

@@ -112,7 +112,12 @@ def add_eval_args(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--calibrate-on", default="val", help="split to fit the covariance scale on ('' = none)"
     )
-    p.add_argument("--calibration-frames", type=int, default=256)
+    p.add_argument(
+        "--calibration-frames",
+        type=int,
+        default=256,
+        help="frames of the calibration split the noise model is fitted on, spread over it",
+    )
     p.add_argument(
         "--inference-ablation",
         action="append",

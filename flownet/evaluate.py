@@ -149,8 +149,12 @@ def frame_indices(n_total: int, limit=None, every: int = 1) -> list[int]:
 def predict_split(model, cfg: FlownetConfig, data: str, split: str, limit=None, batch_size=4,
                   iters=None, progress=True, keep_outputs: int = 0, every: int = 1,
                   rotation_range_deg: float = 0.0, heading_hypotheses: int = 0,
-                  heading_select: str = "correlation", heading_refine: int = 1):  # fmt: skip
+                  heading_select: str = "correlation", heading_refine: int = 1,
+                  spread: bool = False):  # fmt: skip
     """Run the network over a split: arrays T_pred, T_true, cov_shape, score, valid.
+
+    ``spread`` spreads ``limit`` frames uniformly over the split (every ``len // limit``-th)
+    instead of taking the first ``limit`` (which are the first drive or two: one town).
 
     ``rotation_range_deg`` rolls each panorama by a random heading (reproducible per frame);
     ``heading_hypotheses`` N > 0 estimates through :func:`heading_search` (the yaw is then
@@ -161,6 +165,8 @@ def predict_split(model, cfg: FlownetConfig, data: str, split: str, limit=None, 
 
     ds = open_split(data, split, cfg.model, noise_scale=1.0, seed=EVAL_SEED,
                     rotation_range_deg=rotation_range_deg)  # fmt: skip
+    if spread and limit:
+        every = max(1, len(ds) // int(limit))
     idx = frame_indices(len(ds), limit, every)
     n = len(idx)
     preds, trues, covs, scores, valids, kept, priors, best = [], [], [], [], [], [], [], []
@@ -262,6 +268,8 @@ def evaluate(model, cfg, data, split, limit=None, batch_size=4, iters=None, cali
             heading_hypotheses=heading_hypotheses,
             heading_select=heading_select,
             heading_refine=heading_refine,
+            # over all of val's towns: the first frames are one drive of one town
+            spread=True,
         )
         v = cal["valid"].astype(bool)
         calibration = fit_calibration(cal["cov_shape"][v], cal["T_pred"][v], cal["T_true"][v])

@@ -1,6 +1,6 @@
-# What a 2-core CPU trains and runs in < 150 ms/frame (see docs/flownet.md). This preset is the
-# last stage of the shipped weights (checkpoints/README.md): a fine-tune from stage 4, so it
-# starts at half stage 4's peak lr and keeps the paper's late kappa/beta from the first step.
+# Stage 5 of the shipped weights (checkpoints/README.md), kept to reproduce it: a fine-tune from
+# stage 4, so it starts at half stage 4's peak lr and keeps the paper's late kappa/beta from the
+# first step. Stage 6 (cpu-small.yaml) serves the ground image taller and infers at 3 iterations.
 name: cpu-small-stage5
 model:
   ground_width_px: 384

@@ -9,7 +9,9 @@ crossview:
   # Measured on a calibration drive (demo preset, seed 1: another town than the demo's seed 0):
   # the network's lateral/longitudinal errors fall to 1/e of their autocorrelation after 8 and
   # 12 frames at 10 Hz (neighbouring frames see nearly the same scene), not the 0.5 s of the
-  # simulated front end.
+  # simulated front end. The stage-6 weights on the same drive, rows within 5 m of the truth
+  # (fusion.metrics.error_correlation_s): 2.0 s lateral, 0.9 s longitudinal; one figure serves
+  # both axes here, and the along-track one, where GPS and the network disagree, is kept.
   error_correlation_s: 1.0
   frame_match_max_dt_s: 0.02
 gps:

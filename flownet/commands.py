@@ -79,8 +79,9 @@ def add_eval_args(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--heading-hypotheses",
         type=int,
-        default=8,
-        help="unknown orientation: headings searched (the panorama rolled by 360/N deg steps)",
+        default=16,
+        help="unknown orientation: headings searched (the panorama rolled by 360/N deg steps; "
+        "16 leaves each within the +-12 deg cpu-small-pano trains on)",
     )
     p.add_argument(
         "--rotation-range-deg",

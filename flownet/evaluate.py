@@ -339,7 +339,7 @@ def evaluate_cli(args) -> dict:
         model.cfg = model.cfg.model_copy(update=switches[name])
         cfg = cfg.model_copy(update={"model": model.cfg})
     calibration = model.calibration if not args.calibrate_on else None
-    runs = eval_runs(args.split, orientation_of(args), getattr(args, "heading_hypotheses", 8),
+    runs = eval_runs(args.split, orientation_of(args), getattr(args, "heading_hypotheses", 16),
                      getattr(args, "rotation_range_deg", 180.0), cfg.model.camera_model)  # fmt: skip
     results = {}
     for run in runs:

@@ -102,12 +102,13 @@ def heading_search(model, ground, K, camera_height_m, satellite, n_hypotheses: i
         P, C, E, S, M, V = (np.stack(c, 1) for c in cols)
         return P, C, E, S, M.astype(float), V.astype(bool)
 
-    def pick(M, V):
-        return np.argmax(np.where(V & np.isfinite(M), M, -np.inf), axis=1)
+    def usable(M, V):
+        """Merits with invalid passes (degenerate weights, non-finite) ranked last."""
+        return np.where(V & np.isfinite(M), M, -np.inf)
 
     P, C, E, S, M, V = stacked([one_pass(torch.roll(ground, r, dims=-1), r) for r in rolls])
     b = np.arange(P.shape[0])
-    best = pick(M, V)
+    best = np.argmax(usable(M, V), axis=1)
     res = {"best": best, "scores": S, "merits": M, "yaws_rad": P[..., 2],
            "rolls_px": np.asarray(rolls)}  # fmt: skip
     if refine > 0:
@@ -116,22 +117,21 @@ def heading_search(model, ground, K, camera_height_m, satellite, n_hypotheses: i
         # candidate the features agree with best. On 50 synthetic test frames the right
         # heading (nearest hypothesis) ranked first for 56 % and in the top 3 for 90 %, but
         # re-ranking the top 3 after refinement chose no better than the first alone.
-        top = np.argsort(-np.where(V & np.isfinite(M), M, -np.inf), axis=1)[:, :refine]
+        top = np.argsort(-usable(M, V), axis=1)[:, :refine]
         passes = []
         for j in range(top.shape[1]):
             r = -np.round(P[b, top[:, j], 2] * W / (2 * np.pi)).astype(int)
             passes.append(one_pass(roll_columns(ground, r), r))
         Pr, Cr, Er, Sr, Mr, Vr = stacked(passes)
         Vr &= V[b[:, None], top]
-        j = pick(Mr, Vr)
+        j = np.argmax(usable(Mr, Vr), axis=1)
         best = top[b, j]
-        res.update(best=best, pose=Pr[b, j], cov_raw=Cr[b, j], n_eff=Er[b, j], score=Sr[b, j],
-                   valid=Vr[b, j] | V[b, best])  # fmt: skip
         # a refined pass that failed (degenerate weights) falls back to the search's answer
-        bad = ~Vr[b, j]
-        if bad.any():
-            res["pose"][bad], res["cov_raw"][bad] = P[b, best][bad], C[b, best][bad]
-            res["n_eff"][bad], res["score"][bad] = E[b, best][bad], S[b, best][bad]
+        ok = Vr[b, j]
+        res.update(best=best, pose=np.where(ok[:, None], Pr[b, j], P[b, best]),
+                   cov_raw=np.where(ok[:, None, None], Cr[b, j], C[b, best]),
+                   n_eff=np.where(ok, Er[b, j], E[b, best]),
+                   score=np.where(ok, Sr[b, j], S[b, best]), valid=ok | V[b, best])  # fmt: skip
     else:
         res.update(pose=P[b, best], cov_raw=C[b, best], n_eff=E[b, best], score=S[b, best],
                    valid=V[b, best])  # fmt: skip

@@ -113,12 +113,15 @@ def matched_correlation(out: dict, cfg) -> np.ndarray:
     grid = (2.0 * uv / (n - 1) - 1.0).reshape(B * n * n, 1, 1, 2)
     volume = out["corr0"].reshape(B * n * n, 1, n, n).to(torch.float32)
     corr = F.grid_sample(volume, grid, align_corners=True, padding_mode="zeros").reshape(B, -1)
-    mask = out["mask_cells"][:, 0].reshape(B, -1).to(torch.float32)
-    return ((corr * mask).sum(1) / mask.sum(1).clamp(min=1.0)).numpy()
+    return _mean_over_seen_cells(corr.reshape(B, n, n), out["mask_cells"])
+
+
+def _mean_over_seen_cells(values: torch.Tensor, mask_cells: torch.Tensor) -> np.ndarray:
+    """Per frame: the mean of ``values (B, n, n)`` over the BEV cells the camera sees."""
+    mask = mask_cells[:, 0].to(values.dtype)
+    return ((values * mask).sum((1, 2)) / mask.sum((1, 2)).clamp(min=1.0)).numpy()
 
 
 def frame_scores(out: dict) -> np.ndarray:
     """Score in [0, 1]: mean confidence over the seen BEV cells at the last iteration."""
-    conf = out["confidence_cells"][:, 0]
-    mask = out["mask_cells"][:, 0]
-    return ((conf * mask).sum((1, 2)) / mask.sum((1, 2)).clamp(min=1.0)).numpy()
+    return _mean_over_seen_cells(out["confidence_cells"][:, 0], out["mask_cells"])

@@ -75,16 +75,16 @@ def error_correlation_s(err: np.ndarray, dt_s: float, max_lag: int = 200) -> flo
     var = float(np.mean(x[ok] ** 2))
     if var <= 0.0:
         return float("nan")
-    prev = 1.0
+    target = math.exp(-1.0)
+    prev_lag, prev = 0, 1.0
     for lag in range(1, min(max_lag, x.size - 1) + 1):
         both = ok[:-lag] & ok[lag:]
         if not both.any():
-            continue
+            continue  # no pair at this lag: interpolate from the last lag that had one
         r = float(np.mean((x[:-lag] * x[lag:])[both])) / var
-        if r <= math.exp(-1.0):
-            frac = (prev - math.exp(-1.0)) / (prev - r) if prev > r else 1.0
-            return (lag - 1 + frac) * dt_s
-        prev = r
+        if r <= target:  # prev > target >= r: the crossing lies between prev_lag and lag
+            return (prev_lag + (lag - prev_lag) * (prev - target) / (prev - r)) * dt_s
+        prev_lag, prev = lag, r
     return max_lag * dt_s
 
 

@@ -10,6 +10,21 @@ import json
 import sys
 
 
+def _int_at_least(lo: int):
+    """An argparse type: an integer >= ``lo`` (argparse prints one line and exits 2 otherwise)."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+        if value < lo:
+            raise argparse.ArgumentTypeError(f"must be at least {lo}, got {value}")
+        return value
+
+    return parse
+
+
 def add_train_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", required=True, help="preset name (configs/flownet/) or YAML path")
     p.add_argument(
@@ -78,7 +93,7 @@ def add_eval_args(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--heading-hypotheses",
-        type=int,
+        type=_int_at_least(1),
         default=16,
         help="unknown orientation: headings searched (the panorama rolled by 360/N deg steps; "
         "16 leaves each within the +-12 deg cpu-small-pano trains on)",
@@ -98,7 +113,7 @@ def add_eval_args(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--heading-refine",
-        type=int,
+        type=_int_at_least(0),
         default=1,
         help="unknown orientation: the best K hypotheses are run again with the panorama "
         "rolled to their heading, and the best of those answers is kept (0: the best "
@@ -115,7 +130,7 @@ def add_eval_args(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--calibration-frames",
-        type=int,
+        type=_int_at_least(1),
         default=256,
         help="frames of the calibration split the noise model is fitted on, spread over it",
     )

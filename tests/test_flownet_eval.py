@@ -165,3 +165,16 @@ def test_eval_command_writes_the_table(tmp_path):
     assert a["inference_ablation"] == ["no-confidence", "zero-flow-init"]
     assert a["table"]["location_median_m"] != m["table"]["location_median_m"]
     assert main(["eval", "--checkpoint", str(tmp_path / "missing.pt"), "--data", "synthetic"]) == 2
+
+
+def test_eval_counts_must_be_in_range(capsys):
+    """Counts the search and the calibration cannot work with: one argparse line, exit 2."""
+    from fusion.cli import main
+
+    for flag, value in (("--calibration-frames", "0"), ("--heading-refine", "-1"),
+                        ("--heading-hypotheses", "0"), ("--calibration-frames", "many")):  # fmt: skip
+        with pytest.raises(SystemExit) as exc:
+            main(["eval", "--checkpoint", "x.pt", "--data", "d", flag, value])
+        assert exc.value.code == 2
+        err = capsys.readouterr().err.strip().splitlines()[-1]
+        assert flag in err and ("at least" in err or "not an integer" in err)

@@ -7,7 +7,7 @@ or fails is recorded with the reason instead of a number, never with a made-up f
 
 from __future__ import annotations
 
-import importlib
+import importlib.metadata
 import json
 import os
 import platform
@@ -98,11 +98,18 @@ def machine_info() -> dict:
         "platform": platform.platform(),
         "date_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }
-    for lib in ("numpy", "torch", "gtsam", "cv2"):
+    # Distribution metadata, not ``module.__version__``: gtsam's bindings have no __version__.
+    for lib, dist in (
+        ("numpy", "numpy"),
+        ("torch", "torch"),
+        ("gtsam", "gtsam"),
+        ("cv2", "opencv-python-headless"),
+    ):
         try:
-            info[f"{lib}_version"] = importlib.import_module(lib).__version__
-        except Exception as exc:  # a missing library is a fact about the machine, not an error
-            info[f"{lib}_version"] = f"unavailable ({exc.__class__.__name__})"
+            info[f"{lib}_version"] = importlib.metadata.version(dist)
+        except importlib.metadata.PackageNotFoundError:
+            # a missing library is a fact about the machine, not an error
+            info[f"{lib}_version"] = "not installed"
     try:
         import torch
 

@@ -56,6 +56,20 @@ def register(sub: argparse._SubParsersAction) -> None:
     _common(p)
     p.set_defaults(func=cmd_compare)
 
+    p = sub.add_parser("crossview-stats",
+                       help="a front end's errors against the truth: the figures a fusion preset takes")  # fmt: skip
+    p.add_argument("--drive", type=Path, nargs="+", required=True,
+                   help="drive folder(s) with ground truth; several are pooled")  # fmt: skip
+    p.add_argument("--config", default="network", help="fusion preset (configs/fusion) or YAML")
+    p.add_argument("--sidecars", type=Path, nargs="+", default=None,
+                   help="sidecar folder per drive (default: each drive)")  # fmt: skip
+    p.add_argument("--crossview", type=Path, nargs="+", default=None,
+                   help="crossview.csv per drive (overrides --sidecars)")  # fmt: skip
+    p.add_argument("--inlier-m", type=float, default=5.0,
+                   help="rows within this distance of the truth feed the correlation times")  # fmt: skip
+    p.add_argument("--out", type=Path, default=None, help="also write the figures as JSON")
+    p.set_defaults(func=cmd_crossview_stats)
+
 
 def _load(args, use_crossview: bool = True):
     from .config import load_fusion_config
@@ -209,4 +223,50 @@ def cmd_compare(args) -> int:
     for line in method_table(met["methods"]):
         print(line)
     print(f"-> {args.out / 'metrics.json'}, {report}")
+    return 0
+
+
+def cmd_crossview_stats(args) -> int:
+    """``satfuse crossview-stats``: measure the front end behind crossview.csv files on
+    drives with ground truth; prints (and with ``--out`` writes) the JSON of
+    :func:`fusion.metrics.crossview_error_stats`, pooled, with a line per drive. The claimed
+    covariances are read as the graph takes them, i.e. with the preset's ``cov_scale``
+    applied: a preset's new ``cov_scale`` is its present one times ``core_variance_scale``."""
+    from sequences.io import atomic_write
+
+    from .config import load_fusion_config
+    from .inputs import load_measurements
+    from .metrics import crossview_error_stats
+
+    if not args.inlier_m > 0:
+        raise ConfigError(f"--inlier-m must be positive, got {args.inlier_m}")
+    n = len(args.drive)
+    for flag, vals in (("--sidecars", args.sidecars), ("--crossview", args.crossview)):
+        if vals is not None and len(vals) != n:
+            raise ConfigError(f"{flag} takes one path per --drive ({n}), got {len(vals)}")
+    cfg = load_fusion_config(args.config)
+    drives, per_drive = [], []
+    for k, drive in enumerate(args.drive):
+        m = load_measurements(drive, cfg, use_gps=False,
+                              sidecar_dir=args.sidecars[k] if args.sidecars else None,
+                              crossview=args.crossview[k] if args.crossview else None)  # fmt: skip
+        if m.truth is None:
+            raise ConfigError(f"{drive}: the drive has no ground truth to measure against")
+        if m.cv_frame.size == 0:
+            raise ConfigError(f"{drive}: no cross-view rows (make crossview.csv with "
+                              "`satfuse localize` or `satfuse sensors --crossview PRESET`)")  # fmt: skip
+        rows = (m.t_s, m.truth, m.cv_frame, m.cv_pose, m.cv_cov)
+        drives.append(rows)
+        one = crossview_error_stats([rows], inlier_m=args.inlier_m)
+        per_drive.append({"drive": m.name, "rows": one["rows"],
+                          "median_m": one["position_error_m"]["median"],
+                          "core_variance_scale": one["core_variance_scale"]})  # fmt: skip
+    stats = {"config": args.config, "config_cov_scale": cfg.crossview.cov_scale,
+             **crossview_error_stats(drives, inlier_m=args.inlier_m),
+             "per_drive": per_drive}  # fmt: skip
+    text = json.dumps(stats, indent=2)
+    print(text)
+    if args.out is not None:
+        with atomic_write(args.out) as f:
+            f.write(text + "\n")
     return 0

@@ -34,6 +34,7 @@ from sequences.io import atomic_write
 
 METHODS = ("gps", "crossview", "gps_odometry", "fused_batch", "fused_isam2", "ekf", "ekf_rts")
 CHI2_2DOF_95 = 5.991464547107979
+CHI2_2DOF_MEDIAN = 2.0 * math.log(2.0)  # chi-square (2 dof) is exponential with mean 2
 
 
 def per_frame_errors(est: np.ndarray, truth: np.ndarray) -> dict[str, np.ndarray]:
@@ -86,6 +87,69 @@ def error_correlation_s(err: np.ndarray, dt_s: float, max_lag: int = 200) -> flo
             return (prev_lag + (lag - prev_lag) * (prev - target) / (prev - r)) * dt_s
         prev_lag, prev = lag, r
     return max_lag * dt_s
+
+
+def core_variance_scale(err_xy: np.ndarray, cov_xy: np.ndarray) -> float:
+    """Factor for a front end's claimed position covariances ``cov_xy`` (N, 2, 2) that puts
+    the median squared Mahalanobis distance of its errors ``err_xy`` (N, 2) at chi-square's
+    (2 dof) median: the size of the Gaussian core of its errors, the part a fusion with a
+    robust kernel should trust in full (the kernel handles the tail). A covariance
+    calibrated for 95 % coverage of heavy-tailed errors is wider than that core. The median
+    ignores the tail, so failures need not be picked out first. NaN without rows."""
+    e = np.asarray(err_xy, dtype=float)
+    c = np.asarray(cov_xy, dtype=float)
+    ok = np.isfinite(e).all(axis=1) & np.isfinite(c).all(axis=(1, 2))
+    if not ok.any():
+        return float("nan")
+    m2 = np.einsum("ni,nij,nj->n", e[ok], np.linalg.inv(c[ok]), e[ok])
+    return float(np.median(m2) / CHI2_2DOF_MEDIAN)
+
+
+def crossview_error_stats(drives, inlier_m: float = 5.0) -> dict:
+    """What a fusion preset needs to know about a cross-view front end, measured on drives
+    with ground truth (ones the fused figures are not reported on): its errors, the coverage
+    of its claimed 95 % ellipses, ``core_variance_scale`` (for ``crossview.cov_scale``) and
+    the correlation time of its lateral and longitudinal errors over the rows within
+    ``inlier_m`` of the truth (for ``crossview.error_correlation_s``; failures would
+    otherwise dominate the autocorrelation), pooled over ``drives``: a sequence of
+    ``(t_s (N,), truth (N, 3), frame (K,) indexing t_s, pose (K, 3), cov (K, 3, 3))``, rows
+    in the world frame."""
+    err_xy, cov_xy, dist, lat, lon, grids = [], [], [], [], [], []
+    dt_s = float("nan")
+    max_lag = 200
+    for t_s, truth, frame, pose, cov in drives:
+        t_s, truth = np.asarray(t_s, dtype=float), np.asarray(truth, dtype=float)
+        frame, pose = np.asarray(frame, dtype=int), np.asarray(pose, dtype=float)
+        t = truth[frame]
+        e = pose[:, :2] - t[:, :2]
+        d = np.hypot(e[:, 0], e[:, 1])
+        la, lo = lateral_longitudinal(pose[:, :2], t)
+        if t_s.size > 1 and not np.isfinite(dt_s):
+            dt_s = float(np.median(np.diff(t_s)))
+        grid = np.full((2, t_s.size + max_lag + 1), np.nan)  # NaN tail: no pair spans drives
+        inl = d <= inlier_m
+        grid[0, frame[inl]], grid[1, frame[inl]] = la[inl], lo[inl]
+        err_xy.append(e), cov_xy.append(np.asarray(cov, dtype=float)[:, :2, :2])
+        dist.append(d), lat.append(la), lon.append(lo), grids.append(grid)
+    if not dist or sum(d.size for d in dist) == 0:
+        raise ValueError("no cross-view rows to measure")
+    err_xy, cov_xy, dist = np.concatenate(err_xy), np.concatenate(cov_xy), np.concatenate(dist)
+    lat, lon, grid = np.concatenate(lat), np.concatenate(lon), np.concatenate(grids, axis=1)
+    return {
+        "drives": len(grids),
+        "rows": int(dist.size),
+        "position_error_m": {"mean": _r(dist.mean()), "median": _r(np.median(dist))},
+        "lateral_bias_m": _r(lat.mean()),
+        "longitudinal_bias_m": _r(lon.mean()),
+        "claimed_coverage_95": _r(coverage_95(err_xy, cov_xy, np.zeros_like(err_xy))),
+        "core_variance_scale": _r(core_variance_scale(err_xy, cov_xy)),
+        "inlier_m": float(inlier_m),
+        "inlier_rows": int((dist <= inlier_m).sum()),
+        "error_correlation_s": {
+            "lateral": _r(error_correlation_s(grid[0], dt_s, max_lag)),
+            "longitudinal": _r(error_correlation_s(grid[1], dt_s, max_lag)),
+        },
+    }
 
 
 def _r(x: float) -> float:

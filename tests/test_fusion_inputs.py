@@ -146,6 +146,32 @@ def test_cli_compare_end_to_end(tmp_path):
                  "--latency-frames", "4"]) == 0  # fmt: skip
 
 
+def test_cli_crossview_stats(tmp_path, capsys):
+    """The front end's figures for a preset, and the two ways it cannot measure them."""
+    from fusion.cli import main
+
+    drive, t, poses = make_drive(tmp_path, n=150)
+    write_sidecars(drive, t, poses, bad=False)
+    out = tmp_path / "stats.json"
+    assert main(["crossview-stats", "--drive", str(drive), "--config", "default",
+                 "--out", str(out)]) == 0  # fmt: skip
+    s = json.loads(out.read_text())
+    assert s["rows"] > 100 and s["config_cov_scale"] == 1.0
+    assert 0.0 < s["core_variance_scale"] < 10.0 and 0.0 <= s["claimed_coverage_95"] <= 1.0
+    assert s["inlier_rows"] <= s["rows"] and set(s["error_correlation_s"]) == {
+        "lateral", "longitudinal"}  # fmt: skip
+    capsys.readouterr()
+    (drive / "crossview.csv").unlink()
+    assert main(["crossview-stats", "--drive", str(drive), "--config", "default"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no cross-view rows" in err[0]
+    assert main(["crossview-stats", "--drive", str(drive), "--inlier-m", "0"]) == 2
+    assert "--inlier-m must be positive" in capsys.readouterr().err
+    assert main(["crossview-stats", "--drive", str(drive), "--sidecars", str(drive),
+                 str(drive)]) == 2  # fmt: skip
+    assert "--sidecars takes one path per --drive (1), got 2" in capsys.readouterr().err
+
+
 def test_cli_unanchored_drive_is_one_line(tmp_path, capsys):
     from fusion.cli import main
 

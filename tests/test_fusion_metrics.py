@@ -9,7 +9,9 @@ import numpy as np
 from fusion.metrics import (
     build_metrics,
     check_schema,
+    core_variance_scale,
     coverage_95,
+    crossview_error_stats,
     error_correlation_s,
     method_metrics,
     write_metrics,
@@ -83,3 +85,57 @@ def test_error_correlation_time_of_an_ar1_sequence_with_gaps():
     assert abs(error_correlation_s(e, dt) - tau) < 0.1 * tau
     assert error_correlation_s(rng.normal(size=5000), dt) <= dt  # white: within one frame
     assert np.isnan(error_correlation_s(np.array([1.0, np.nan]), dt))
+
+
+def _gaussian_rows(rng, n, var_scale):
+    """Errors drawn from ``var_scale`` times random claimed covariances (N, 2, 2)."""
+    a = rng.normal(size=(n, 2, 2))
+    cov = a @ np.transpose(a, (0, 2, 1)) + 0.5 * np.eye(2)
+    err = np.einsum("nij,nj->ni", np.linalg.cholesky(var_scale * cov), rng.normal(size=(n, 2)))
+    return err, cov
+
+
+def test_core_variance_scale_recovers_the_core_and_stays_conservative_under_a_tail():
+    rng = np.random.default_rng(7)
+    err, cov = _gaussian_rows(rng, 20000, 0.3)
+    assert abs(core_variance_scale(err, cov) - 0.3) < 0.3 * 0.05
+    # a fifth of the rows are failures far outside their ellipses: the median reads the core's
+    # 0.625 quantile instead of its median (-2 ln 0.375 / 2 ln 2 = 1.42x), never the tail
+    bad = rng.random(err.shape[0]) < 0.2
+    err[bad] = rng.uniform(-20.0, 20.0, size=(int(bad.sum()), 2)) + 30.0
+    s = core_variance_scale(err, cov)
+    assert 0.3 * 1.3 < s < 0.3 * 1.55
+    assert np.isnan(core_variance_scale(np.full((3, 2), np.nan), cov[:3]))
+
+
+def test_crossview_error_stats_on_a_heading_east_drive():
+    """Rows along an east-going drive: lateral is north, longitudinal east; a lateral AR(1)
+    error (tau 1 s) and white longitudinal error, claimed covariances 4x too wide."""
+    rng = np.random.default_rng(11)
+    n, dt, tau = 6000, 0.1, 1.0
+    t = np.arange(n) * dt
+    truth = np.stack([8.0 * t, np.zeros(n), np.zeros(n)], axis=1)
+    rho = np.exp(-dt / tau)
+    lat = np.zeros(n)
+    for i in range(1, n):
+        lat[i] = rho * lat[i - 1] + np.sqrt(1 - rho**2) * rng.normal()
+    lon = rng.normal(size=n)
+    frame = np.arange(0, n, 1)
+    pose = truth + np.stack([lon, lat + 0.5, np.zeros(n)], axis=1)
+    cov = np.tile(np.diag([4.0, 4.0, 0.01]), (n, 1, 1))
+    s = crossview_error_stats([(t, truth, frame, pose, cov)], inlier_m=5.0)
+    assert s["rows"] == n and s["inlier_rows"] == n and s["drives"] == 1
+    assert abs(s["lateral_bias_m"] - 0.5) < 0.1 and abs(s["longitudinal_bias_m"]) < 0.1
+    assert abs(s["core_variance_scale"] - 1.25 / 4.0) < 0.05  # (1 + 0.5^2 bias) / 4
+    assert abs(s["error_correlation_s"]["lateral"] - tau) < 0.15
+    assert s["error_correlation_s"]["longitudinal"] <= dt
+    assert s["claimed_coverage_95"] > 0.99
+
+    # the same rows as two drives of half the length pool to the same figures
+    h = n // 2
+    two = [(t[:h], truth[:h], frame[:h], pose[:h], cov[:h]),
+           (t[h:] - t[h], truth[h:], frame[h:] - h, pose[h:], cov[h:])]  # fmt: skip
+    s2 = crossview_error_stats(two, inlier_m=5.0)
+    assert s2["drives"] == 2 and s2["rows"] == n
+    assert s2["core_variance_scale"] == s["core_variance_scale"]
+    assert abs(s2["error_correlation_s"]["lateral"] - s["error_correlation_s"]["lateral"]) < 0.05

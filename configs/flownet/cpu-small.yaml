@@ -1,9 +1,9 @@
 # What a 2-core CPU trains and runs in < 150 ms/frame (see docs/flownet.md). This preset is the
-# last stage of the shipped weights (checkpoints/README.md): a fine-tune from stage 5 with a
-# taller ground image (the data sets' 512x160 served at 512x256: 32 feature rows instead of 16,
-# so BEV cells 20-50 m ahead no longer share two rows) and inference at the 3 GRU iterations it
-# trains with (stage 5 drifted beyond them; on every 10th of 3000 test2 frames its median was
-# 2.12 m at 3 iterations, 2.27 m at 6, 2.59 m at 12).
+# last stage of the shipped weights (checkpoints/README.md): stage 7, a second cosine cycle over
+# stage 6's sizes (cpu-small-stage6.yaml: ground 512x256, 3 GRU iterations in training and
+# inference) at half stage 6's peak rate, with 24 more training towns (data/ds-train4). Stage 6's
+# val median was still falling when its schedule ended (1.54 m at step 2175, 1.50 m at 2560).
+# Test2 after this stage: median 1.82 m (stage 6: 1.91), yaw median 0.72 deg (0.83).
 name: cpu-small
 model:
   ground_width_px: 512
@@ -24,12 +24,12 @@ model:
   init_flow_from_correlation: true
 train:
   batch_size: 8
-  lr: 2.0e-4
-  lr_final: 1.0e-5
+  lr: 1.0e-4
+  lr_final: 5.0e-6
   beta1: 0.9
   beta2: 0.999
   weight_decay: 1.0e-4
-  epochs: 16
+  epochs: 12
   epoch_size: 1280
   train_iters: 3
   gamma: 0.8
@@ -45,7 +45,7 @@ train:
   augment_mirror_prob: 0.5
   augment_photometric: 0.2
   noise_curriculum: [[0, 1.0]]
-  seed: 6
+  seed: 7
   num_workers: 0
   checkpoint_every_steps: 50
   val_every_epochs: 2

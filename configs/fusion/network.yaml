@@ -4,7 +4,14 @@ name: default
 crossview:
   kernel: cauchy
   kernel_threshold: 2.5
-  cov_scale: 1.0
+  # The network's covariance is calibrated for 95 % coverage of heavy-tailed errors, so its
+  # Gaussian core is much narrower than it claims; the Cauchy kernel handles the tail. The
+  # core's variance factor (`satfuse crossview-stats`, core_variance_scale: median squared
+  # Mahalanobis distance at chi-square's median), stage-7 weights, pooled over the 7 val drives
+  # of data/ds10k (seen towns, 1296 rows, GPS-centred patches): 0.174; the 12 test2 drives
+  # (unseen towns) give 0.165. With it their fused_batch median is 0.87 m against 1.16 m at
+  # 1.0 (docs/fusion.md).
+  cov_scale: 0.17
   min_score: 0.0
   # Measured on a calibration drive (demo preset, seed 1: another town than the demo's seed 0):
   # the network's lateral/longitudinal errors fall to 1/e of their autocorrelation after 8 and
@@ -12,6 +19,7 @@ crossview:
   # simulated front end. The stage-6 weights on the same drive, rows within 5 m of the truth
   # (fusion.metrics.error_correlation_s): 2.0 s lateral, 0.9 s longitudinal; one figure serves
   # both axes here, and the along-track one, where GPS and the network disagree, is kept.
+  # Stage 7 on the val drives above: 1.46 s lateral, 0.58 s longitudinal.
   error_correlation_s: 1.0
   frame_match_max_dt_s: 0.02
 gps:

@@ -96,7 +96,7 @@ def add_eval_args(p: argparse.ArgumentParser) -> None:
         type=_int_at_least(1),
         default=16,
         help="unknown orientation: headings searched (the panorama rolled by 360/N deg steps; "
-        "16 leaves each within the +-12 deg cpu-small-pano trains on)",
+        "16 leaves each within 11.25 deg of one; cpu-small-pano trains on +-30)",
     )
     p.add_argument(
         "--rotation-range-deg",

@@ -1,20 +1,13 @@
 # cpu-small for north-aligned equirectangular panoramas (the synthetic towns' panorama mode,
-# VIGOR-like), sized to train on this 2-core CPU like cpu-small (see docs/flownet.md):
-# - ground 384 x 192 (W = 2 H, 0.94 deg per pixel): at stride 8 that is 24 feature rows, 12
-#   below the horizon (7.5 deg each); 256 x 128 leaves 8, and a ground point 10 m away
-#   (1.65 m camera) is then less than one feature row below the horizon. The encoder sees
-#   1.5x the 384 x 128 pixels of cpu-small stage 5;
-# - satellite, grid, channels, iterations: cpu-small's (192 px at 0.5 m/px, 24x24 cells of
-#   4 m, 48 channels, 3 GRU iterations, correlation start, correlation
-#   cross-entropy 10), so the pinhole weights initialise it (`--init checkpoints/cpu-small.pt`:
-#   only the BEV projection differs, and it has no weights). Mirroring is valid for panoramas
-#   too (flipping the columns mirrors about the centre column, the heading);
-# - schedule: a fine-tune from those weights (cosine 2e-4 -> 1e-5, the paper's late
-#   kappa/beta from the start), with every training panorama rolled by +-12 deg so that a
-#   16-hypothesis heading search (22.5 deg apart) can finish the unknown-orientation case.
-# Data: `satfuse simulate --dataset --panorama --width 384 --height 192 --noise 20 20 0 ...`
-# (yaw noise 0: VIGOR's aligned protocol, the heading is known; unknown orientation is
-# evaluated by `satfuse eval --orientation unknown`, a heading search).
+# VIGOR-like). Stage 2: a second cosine cycle from stage 1 (cpu-small-pano-stage1.yaml, whose
+# comments give the sizes: 384 x 192 ground, cpu-small's satellite side and 3 GRU iterations)
+# on 2.4x the training panoramas (data/pano plus data/pano-train2: 16 more towns,
+# `satfuse simulate --dataset --config dataset-train --panorama --width 384 --height 192
+# --noise 20 20 0 --towns 16 --out data/pano-train2 --seed 12`), and every training panorama
+# rolled by +-30 deg instead of +-12: the 16-hypothesis heading search (22.5 deg apart) then
+# hands the network a heading it was trained on not only at the nearest hypothesis (at most
+# 11.25 deg off) but at its two neighbours too (at most 33.75 deg off), where stage 1's wrong
+# picks were (docs/flownet.md).
 name: cpu-small-pano
 model:
   camera_model: panorama
@@ -36,12 +29,12 @@ model:
   init_flow_from_correlation: true
 train:
   batch_size: 8
-  lr: 2.0e-4
-  lr_final: 1.0e-5
+  lr: 1.0e-4
+  lr_final: 5.0e-6
   beta1: 0.9
   beta2: 0.999
   weight_decay: 1.0e-4
-  epochs: 8
+  epochs: 9
   epoch_size: 1280
   train_iters: 3
   gamma: 0.8
@@ -56,9 +49,9 @@ train:
   grad_clip: 1.0
   augment_mirror_prob: 0.5
   augment_photometric: 0.2
-  rotation_range_deg: 12.0
+  rotation_range_deg: 30.0
   noise_curriculum: [[0, 1.0]]
-  seed: 5
+  seed: 8
   num_workers: 0
   checkpoint_every_steps: 50
   val_every_epochs: 1

@@ -7,6 +7,7 @@ or fails is recorded with the reason instead of a number, never with a made-up f
 
 from __future__ import annotations
 
+import importlib
 import importlib.metadata
 import json
 import os

@@ -57,9 +57,13 @@ def coverage_95(est: np.ndarray, cov_xy: np.ndarray, truth: np.ndarray) -> float
     est = np.asarray(est, dtype=float)
     ok = np.isfinite(est).all(axis=1) & np.isfinite(cov_xy).all(axis=(1, 2))
     d = np.asarray(truth, dtype=float)[ok, :2] - est[ok, :2]
-    info = np.linalg.inv(cov_xy[ok])
-    m2 = np.einsum("ni,nij,nj->n", d, info, d)
+    m2 = _mahalanobis2(d, cov_xy[ok])
     return float(np.mean(m2 <= CHI2_2DOF_95)) if m2.size else float("nan")
+
+
+def _mahalanobis2(d: np.ndarray, cov: np.ndarray) -> np.ndarray:
+    """Squared Mahalanobis distance (N,) of vectors ``d`` (N, k) under ``cov`` (N, k, k)."""
+    return np.einsum("ni,nij,nj->n", d, np.linalg.inv(cov), d)
 
 
 def error_correlation_s(err: np.ndarray, dt_s: float, max_lag: int = 200) -> float:
@@ -94,15 +98,16 @@ def core_variance_scale(err_xy: np.ndarray, cov_xy: np.ndarray) -> float:
     the median squared Mahalanobis distance of its errors ``err_xy`` (N, 2) at chi-square's
     (2 dof) median: the size of the Gaussian core of its errors, the part a fusion with a
     robust kernel should trust in full (the kernel handles the tail). A covariance
-    calibrated for 95 % coverage of heavy-tailed errors is wider than that core. The median
-    ignores the tail, so failures need not be picked out first. NaN without rows."""
+    calibrated for 95 % coverage of heavy-tailed errors is wider than that core. Failures
+    need not be picked out first: the median feels them only through their share f (it then
+    reads the core's 0.5 / (1 - f) quantile, 1.2x the variance at f = 0.1), so the factor
+    errs on the wide side. NaN without rows."""
     e = np.asarray(err_xy, dtype=float)
     c = np.asarray(cov_xy, dtype=float)
     ok = np.isfinite(e).all(axis=1) & np.isfinite(c).all(axis=(1, 2))
     if not ok.any():
         return float("nan")
-    m2 = np.einsum("ni,nij,nj->n", e[ok], np.linalg.inv(c[ok]), e[ok])
-    return float(np.median(m2) / CHI2_2DOF_MEDIAN)
+    return float(np.median(_mahalanobis2(e[ok], c[ok])) / CHI2_2DOF_MEDIAN)
 
 
 def crossview_error_stats(drives, inlier_m: float = 5.0) -> dict:

@@ -72,6 +72,13 @@ def run_train(args) -> int:
 def add_eval_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--checkpoint", default=None, help="trained weights (method 'network')")
     p.add_argument("--config", default=None, help="sizes for method 'ipm-ncc' (default cpu-small)")
+    p.add_argument(
+        "--refine",
+        default=None,
+        metavar="CKPT",
+        help="a refinement stage (e.g. checkpoints/cpu-small-fine.pt) run on a patch re-cut at "
+        "each first-stage estimate (flownet/two_stage.py); the table is the refined pose's",
+    )
     p.add_argument("--data", required=True, help="data set folder, or 'synthetic[:TOWNS]'")
     p.add_argument(
         "--split",

@@ -131,6 +131,9 @@ class TrainConfig(StrictModel):
     # Curriculum of the prior noise: (epoch, fraction of the full +-20 m / +-10 deg range);
     # the last entry whose epoch <= current epoch applies.
     noise_curriculum: list[tuple[float, float]] = Field(default_factory=lambda: [(0.0, 1.0)])
+    # Train everything but the ground encoder (kept at the --init weights, batch-norm statistics
+    # included): a refinement stage that reuses the first stage's ground features at inference.
+    freeze_ground_encoder: bool = False
     seed: int = 0
     num_workers: int = Field(default=0, ge=0)
     checkpoint_every_steps: int = Field(default=200, gt=0)

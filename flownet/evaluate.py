@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from sequences.errors import ConfigError
 from sequences.frames import wrap_angle
 from sequences.io import atomic_write
 
@@ -150,8 +151,12 @@ def predict_split(model, cfg: FlownetConfig, data: str, split: str, limit=None, 
                   iters=None, progress=True, keep_outputs: int = 0, every: int = 1,
                   rotation_range_deg: float = 0.0, heading_hypotheses: int = 0,
                   heading_select: str = "correlation", heading_refine: int = 1,
-                  spread: bool = False):  # fmt: skip
+                  spread: bool = False, refiner=None):  # fmt: skip
     """Run the network over a split: arrays T_pred, T_true, cov_shape, score, valid.
+
+    ``refiner`` (:class:`flownet.two_stage.Refiner`) runs a refinement stage on a patch re-cut
+    at each first-stage estimate; the poses and covariances returned are then the refined ones
+    (the first stage's in ``T_coarse``).
 
     ``spread`` spreads ``limit`` frames uniformly over the split (every ``len // limit``-th)
     instead of taking the first ``limit`` (which are the first drive or two: one town).
@@ -169,7 +174,15 @@ def predict_split(model, cfg: FlownetConfig, data: str, split: str, limit=None, 
         every = max(1, len(ds) // int(limit))
     idx = frame_indices(len(ds), limit, every)
     n = len(idx)
+    fine_ds = None
+    if refiner is not None:
+        if heading_hypotheses:
+            raise ConfigError("eval: a refinement stage works with a known heading only")
+        fine_ds = open_split(data, split, refiner.cfg.model, noise_scale=1.0, seed=EVAL_SEED)
+        if not hasattr(fine_ds, "satellite_at"):
+            raise ConfigError(f"eval: {data} cannot re-cut patches for a refinement stage")
     preds, trues, covs, scores, valids, kept, priors, best = [], [], [], [], [], [], [], []
+    coarse, refined = [], []
     t0 = time.time()
     for s in tqdm(range(0, n, batch_size), disable=not progress, desc=f"eval {split}"):
         items = [ds[i] for i in idx[s : s + batch_size]]
@@ -185,14 +198,30 @@ def predict_split(model, cfg: FlownetConfig, data: str, split: str, limit=None, 
             valids.append(hs["valid"])
             best.append(hs["best"])
         else:
-            out = model(*args, iters=iters)
-            preds.append(out["pose"].numpy())
-            covs.append(shaped_covariance(out["cov_raw"].numpy(), out["n_eff"].numpy()))
+            out = first = model(*args, iters=iters)
+            if fine_ds is not None:
+                from .two_stage import refine, refine_centres
+
+                centres = refine_centres(out)
+                here = idx[s : s + batch_size]
+                sat2 = torch.stack(
+                    [fine_ds.satellite_at(i, c) for i, c in zip(here, centres, strict=True)]
+                )
+                coarse.append(out["pose"].numpy())
+                out = refine(refiner, out, *args[:3], sat2)
+                preds.append(out["T_prior_cam"])
+                covs.append(out["cov_shape"])
+                refined.append(out["refined"])
+                valids.append(out["valid"])
+            else:
+                preds.append(out["pose"].numpy())
+                covs.append(shaped_covariance(out["cov_raw"].numpy(), out["n_eff"].numpy()))
+                valids.append(out["pose_valid"][:, -1].numpy())
             scores.append(frame_scores(out))
-            valids.append(out["pose_valid"][:, -1].numpy())
             for j in range(len(items)):
                 if len(kept) < keep_outputs:
-                    kept.append((items[j], {k: _pick(v, j) for k, v in out.items()}))
+                    # the first stage's outputs: they belong to the item's own patch
+                    kept.append((items[j], {k: _pick(v, j) for k, v in first.items()}))
         trues.append(batch["T_prior_cam"].numpy().astype(float))
         if "T_w_prior" in batch:
             priors.append(batch["T_w_prior"].numpy())
@@ -204,6 +233,8 @@ def predict_split(model, cfg: FlownetConfig, data: str, split: str, limit=None, 
         "score": np.concatenate(scores),
         "valid": np.concatenate(valids),
         "T_w_prior": np.concatenate(priors) if priors else None,
+        "T_coarse": np.concatenate(coarse) if coarse else None,
+        "refined": np.concatenate(refined) if refined else None,
         "seconds_per_frame": (time.time() - t0) / max(n, 1),
         "kept": kept,
         "indices": np.asarray(idx),
@@ -223,7 +254,8 @@ def evaluate(model, cfg, data, split, limit=None, batch_size=4, iters=None, cali
              progress=True, extra: dict | None = None,
              every: int = 1, rotation_range_deg: float = 0.0,
              heading_hypotheses: int = 0, name: str | None = None,
-             heading_select: str = "correlation", heading_refine: int = 1):  # fmt: skip
+             heading_select: str = "correlation", heading_refine: int = 1,
+             refiner=None):  # fmt: skip
     """The table (+ coverage with a scale fitted on ``calibrate_on``) for one split.
 
     ``name`` labels the outputs (``metrics_<name>.json``; default the split)."""
@@ -242,11 +274,14 @@ def evaluate(model, cfg, data, split, limit=None, batch_size=4, iters=None, cali
         heading_hypotheses=heading_hypotheses,
         heading_select=heading_select,
         heading_refine=heading_refine,
+        refiner=refiner,
     )
     ok = res["valid"].astype(bool)
     errs = pose_errors(res["T_pred"][ok], res["T_true"][ok])
     table = summary_table(errs)
     table["degenerate_frames"] = int((~ok).sum())
+    if res["refined"] is not None:  # frames the refinement's own solve answered
+        table["refined_frames"] = int(res["refined"][ok].sum())
     table["seconds_per_frame"] = res["seconds_per_frame"]
     result = {"split": split, "name": name or split, "table": table, "every": every,
               "limit": limit, "rotation_range_deg": rotation_range_deg,
@@ -270,6 +305,7 @@ def evaluate(model, cfg, data, split, limit=None, batch_size=4, iters=None, cali
             heading_refine=heading_refine,
             # over all of val's towns: the first frames are one drive of one town
             spread=True,
+            refiner=refiner,
         )
         v = cal["valid"].astype(bool)
         calibration = fit_calibration(cal["cov_shape"][v], cal["T_pred"][v], cal["T_true"][v])
@@ -308,10 +344,16 @@ def write_outputs(out_dir: Path, result: dict, errs: dict) -> None:
     fr = result["frames"]
     with atomic_write(out_dir / f"frames_{name}.csv", newline="") as f:
         w = csv.writer(f)
+        first = fr.get("T_coarse")  # a refined run: the first stage's poses too
         w.writerow(["pred_fwd_m", "pred_left_m", "pred_yaw_rad", "true_fwd_m", "true_left_m",
-                    "true_yaw_rad", "score", "valid"])  # fmt: skip
-        for p, t, s, v in zip(fr["T_pred"], fr["T_true"], fr["score"], fr["valid"], strict=True):
-            w.writerow([f"{x:.4f}" for x in (*p, *t, s)] + [int(v)])
+                    "true_yaw_rad", "score", "valid"]
+                   + (["first_fwd_m", "first_left_m", "first_yaw_rad"] if first is not None
+                      else []))  # fmt: skip
+        for k, (p, t, s, v) in enumerate(
+            zip(fr["T_pred"], fr["T_true"], fr["score"], fr["valid"], strict=True)
+        ):
+            extra = [f"{x:.4f}" for x in first[k]] if first is not None else []
+            w.writerow([f"{x:.4f}" for x in (*p, *t, s)] + [int(v)] + extra)
 
 
 def evaluate_cli(args) -> dict:
@@ -332,6 +374,11 @@ def evaluate_cli(args) -> dict:
 
     model = load_model(args.checkpoint)
     cfg = model.flownet_config
+    refiner = None
+    if getattr(args, "refine", None):
+        from .two_stage import load_refiner
+
+        refiner = load_refiner(args.refine, model)
     switches = {"no-confidence": {"use_confidence": False},
                 "zero-flow-init": {"init_flow_from_correlation": False}}  # fmt: skip
     for name in getattr(args, "inference_ablation", []) or []:
@@ -351,7 +398,10 @@ def evaluate_cli(args) -> dict:
             heading_hypotheses=run["heading_hypotheses"], name=run["name"],
             heading_select=getattr(args, "heading_select", "correlation"),
             heading_refine=getattr(args, "heading_refine", 1),
-            extra={"inference_ablation": list(getattr(args, "inference_ablation", []))},
+            extra={"inference_ablation": list(getattr(args, "inference_ablation", [])),
+                   **({"refine": refiner.path, "refine_shares_ground": refiner.shares_ground}
+                      if refiner else {})},
+            refiner=refiner,
         )  # fmt: skip
     first = next(iter(results.values()))
     table_name = paper_table_name(args.data, cfg.model.camera_model)

@@ -59,9 +59,16 @@ def _as_batch(x, name: str, dims: int) -> torch.Tensor:
 
 
 @torch.no_grad()
-def predict(model, ground, K, camera_height_m, satellite, m_per_px, iters: int | None = None):
+def predict(model, ground, K, camera_height_m, satellite, m_per_px, iters: int | None = None,
+            refiner=None, recut=None):  # fmt: skip
     """List of :class:`FramePrediction`, one per frame of the batch (a panorama checkpoint,
-    ``camera_model: panorama``, ignores ``K``: pass ``np.eye(3)``)."""
+    ``camera_model: panorama``, ignores ``K``: pass ``np.eye(3)``).
+
+    ``refiner`` (:func:`flownet.two_stage.load_refiner`) adds the refinement stage; it needs
+    ``recut(i, T_prior_centre)``: frame ``i``'s patch at the refinement's size and resolution,
+    centred and turned on ``T_prior_centre`` (forward m, left m, yaw rad in its prior's frame).
+    The poses and covariances are then the refined ones, calibrated by the refinement's own
+    embedded calibration (fitted on the two stages together)."""
     cfg = model.cfg
     g = _as_batch(ground, "ground", 4)
     s = _as_batch(satellite, "satellite", 4)
@@ -75,19 +82,33 @@ def predict(model, ground, K, camera_height_m, satellite, m_per_px, iters: int |
             f"satellite resolution {mpp[0]:.4f} m/px but the network was trained at {cfg.m_per_px}"
         )
     out = model(g, Kt, h, s, iters=iters)
-    cov = shaped_covariance(out["cov_raw"].numpy(), out["n_eff"].numpy())
-    if model.calibration is not None:
-        cov = model.calibration.apply(cov)
+    if refiner is None:
+        pose, valid = out["pose"].numpy(), out["pose_valid"][:, -1].numpy()
+        cov = shaped_covariance(out["cov_raw"].numpy(), out["n_eff"].numpy())
+        calibration = model.calibration
+    else:
+        from .two_stage import refine, refine_centres
+
+        if recut is None:
+            raise ValueError("predict: a refinement stage needs recut(i, T_prior_centre)")
+        centres = refine_centres(out)
+        sat2 = torch.stack([_as_batch(recut(i, c), "refinement patch", 4)[0]
+                            for i, c in enumerate(centres)])  # fmt: skip
+        out = refine(refiner, out, g, Kt, h, sat2)
+        pose, valid, cov = out["T_prior_cam"], out["valid"], out["cov_shape"]
+        calibration = refiner.calibration
+    if calibration is not None:
+        cov = calibration.apply(cov)
     score = frame_scores(out)
     preds = []
     for i in range(g.shape[0]):
-        if not bool(out["pose_valid"][i, -1]):
+        if not bool(valid[i]):
             err = DegenerateWeightsError(
                 f"frame {i}: no usable (weighted, non-collinear) BEV matches"
             )
             preds.append(FramePrediction(None, None, 0.0, err))
         else:
-            preds.append(FramePrediction(out["pose"][i].numpy().copy(), cov[i], float(score[i])))
+            preds.append(FramePrediction(np.array(pose[i], float), cov[i], float(score[i])))
     return preds
 
 

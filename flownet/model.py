@@ -62,6 +62,28 @@ class DenseFlowNet(nn.Module):
         idx = torch.arange(n, dtype=torch.float32)
         v, u = torch.meshgrid(idx, idx, indexing="ij")
         self.register_buffer("coords0", torch.stack((u, v), 0)[None], persistent=False)
+        self.ground_frozen = False
+
+    def freeze_ground_encoder(self) -> None:
+        """Fix the ground encoder, weights and batch-norm statistics: a refinement stage
+        (flownet/two_stage.py) then shares the first stage's ground features, computed once."""
+        self.ground_frozen = True
+        for p in self.ground_encoder.parameters():
+            p.requires_grad_(False)
+        self.ground_encoder.eval()
+
+    def train(self, mode: bool = True):
+        super().train(mode)
+        if self.ground_frozen:  # its batch-norm statistics stay those of the first stage
+            self.ground_encoder.eval()
+        return self
+
+    def encode_ground(self, ground: torch.Tensor) -> torch.Tensor:
+        """``(B, C, H/8, W/8)`` ground features (no gradient where the encoder is frozen)."""
+        if self.ground_frozen:
+            with torch.no_grad():
+                return self.ground_encoder(ground)
+        return self.ground_encoder(ground)
 
     def check_inputs(self, ground, K, camera_height_m, satellite) -> None:
         """One clear line for a wrong size, channel count or non-finite value."""
@@ -90,7 +112,10 @@ class DenseFlowNet(nn.Module):
         if not bool((torch.isfinite(camera_height_m) & (camera_height_m > 0)).all()):
             raise FlownetInputError("camera_height_m must be finite and > 0")
 
-    def forward(self, ground, K, camera_height_m, satellite, iters: int | None = None) -> dict:
+    def forward(self, ground, K, camera_height_m, satellite, iters: int | None = None,
+                ground_features: torch.Tensor | None = None) -> dict:  # fmt: skip
+        """``ground_features``: this model's ``encode_ground(ground)`` computed before (a
+        refinement stage reusing the first stage's), else computed here."""
         cfg = self.cfg
         self.check_inputs(ground, K, camera_height_m, satellite)
         iters = cfg.iters if iters is None else iters
@@ -99,7 +124,11 @@ class DenseFlowNet(nn.Module):
         K = K.to(ground.dtype)
         h = camera_height_m.to(ground.dtype)
 
-        g = self.ground_encoder(ground)
+        g = self.encode_ground(ground) if ground_features is None else ground_features
+        want = (B, cfg.feature_dim, cfg.ground_height_px // ENCODER_STRIDE,
+                cfg.ground_width_px // ENCODER_STRIDE)  # fmt: skip
+        if tuple(g.shape) != want:
+            raise FlownetInputError(f"ground features have shape {tuple(g.shape)}, expected {want}")
         s = self.sat_encoder(satellite)
         if cfg.use_ground_projection:
             bev, mask_cells = self.projector(g, K, h, image_wh)
@@ -164,6 +193,7 @@ class DenseFlowNet(nn.Module):
             "n_eff": result.n_eff,
             "confidence_cells": conf_cells,
             "corr0": corr_fn.pyramid[0],
+            "ground_features": g,
         }
 
     def solve_pose(self, flow: torch.Tensor, weights: torch.Tensor):

@@ -159,8 +159,10 @@ def train(
 
     model = DenseFlowNet(cfg.model)
     model = model.to(memory_format=torch.channels_last)
+    if tcfg.freeze_ground_encoder:
+        model.freeze_ground_encoder()
     opt = torch.optim.AdamW(
-        model.parameters(),
+        [p for p in model.parameters() if p.requires_grad],
         lr=tcfg.lr,
         betas=(tcfg.beta1, tcfg.beta2),
         weight_decay=tcfg.weight_decay,
@@ -194,7 +196,10 @@ def train(
                           rotation_range_deg=tcfg.rotation_range_deg)  # fmt: skip
 
     def open_val(noise_scale):
-        return open_split(data, "val", cfg.model, noise_scale=noise_scale, seed=EVAL_SEED)
+        ds = open_split(data, "val", cfg.model, noise_scale=noise_scale, seed=EVAL_SEED)
+        if hasattr(ds, "scale_fixed_noise"):  # val at the noise the network trains at
+            ds.scale_fixed_noise = True
+        return ds
 
     train_ds = open_train(1.0)
     n_items = len(train_ds)

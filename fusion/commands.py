@@ -49,6 +49,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    "run in the loop on patches centred by iSAM2's prediction")  # fmt: skip
     p.add_argument("--checkpoint", type=Path, default=None,
                    help="network checkpoint for --frontend network (default checkpoints/cpu-small.pt)")  # fmt: skip
+    p.add_argument("--refine", type=Path, default=None, metavar="CKPT",
+                   help="--frontend network: a refinement stage after the checkpoint")  # fmt: skip
     p.add_argument("--threads", type=int, default=None, help="torch threads (--frontend network)")
     p.set_defaults(func=cmd_track)
 
@@ -129,8 +131,9 @@ def cmd_track(args) -> int:
 
     if args.frontend == "network":
         return _track_network(args)
-    if args.checkpoint is not None:
-        raise ConfigError("--checkpoint is for --frontend network (the network in the loop)")
+    if args.checkpoint is not None or args.refine is not None:
+        raise ConfigError("--checkpoint and --refine are for --frontend network (the network in "
+                          "the loop)")  # fmt: skip
     cfg, m = _load(args)
     args.out.mkdir(parents=True, exist_ok=True)
     tr = replay(m, cfg, latency_frames=args.latency_frames, fixed_lag_s=args.fixed_lag)
@@ -174,7 +177,7 @@ def _track_network(args) -> int:
     ckpt = args.checkpoint or DEFAULT_CHECKPOINT
     cfg, m = _load(args, use_crossview=False)
     r = track_with_network(args.drive, ckpt, config=args.config, threads=args.threads,
-                           measurements=m, progress=True)  # fmt: skip
+                           measurements=m, progress=True, refine=args.refine)  # fmt: skip
     args.out.mkdir(parents=True, exist_ok=True)
     write_tum(args.out / "fused_isam2.tum", m.t_s, r.filter_poses, m.datum)
     ok = np.isfinite(r.final_poses).all(axis=1)

@@ -44,6 +44,8 @@ class DemoConfig(StrictModel):
     odometry: str = "wheel"
     fusion: str = "default"
     checkpoint: str = "checkpoints/cpu-small.pt"
+    # A refinement stage run after it (flownet/two_stage.py), or none.
+    refine: str | None = None
     batch_size: int = Field(8, gt=0)
     threads: int = Field(2, gt=0)
     tracking_loop: bool = True
@@ -213,8 +215,10 @@ def run_demo(out: Path, cfg: DemoConfig, cache: Path, progress: bool = True, log
 
     t_start = time.perf_counter()
     ckpt = _resolve(cfg.checkpoint)
-    if not ckpt.is_file():
-        raise InputError(ckpt, "checkpoint does not exist (train one: see docs/flownet.md)")
+    fine = _resolve(cfg.refine) if cfg.refine else None
+    for path in (ckpt, fine):
+        if path is not None and not path.is_file():
+            raise InputError(path, "checkpoint does not exist (train one: see docs/flownet.md)")
     out.mkdir(parents=True, exist_ok=True)
     cache.mkdir(parents=True, exist_ok=True)
     timings: dict[str, float] = {}
@@ -229,10 +233,11 @@ def run_demo(out: Path, cfg: DemoConfig, cache: Path, progress: bool = True, log
     log(f"[2/5] sensors           {cfg.gps} GPS, {cfg.odometry} odometry -> {side}")
 
     t = time.perf_counter()
-    cv_cache = side / f"crossview-{_file_sha(ckpt)[:12]}.csv"
+    key = _file_sha(ckpt)[:12] + (f"-{_file_sha(fine)[:12]}" if fine else "")
+    cv_cache = side / f"crossview-{key}.csv"
     if not cv_cache.is_file():
         res = localize(drive, ckpt, cv_cache, sidecar_dir=side, batch_size=cfg.batch_size,
-                       threads=cfg.threads, progress=progress)  # fmt: skip
+                       threads=cfg.threads, progress=progress, refine=fine)  # fmt: skip
         declined = res.declined
         with atomic_write(cv_cache.with_suffix(".declined.json")) as f:
             json.dump({"declined": declined, "prior": res.prior_description,
@@ -263,7 +268,7 @@ def run_demo(out: Path, cfg: DemoConfig, cache: Path, progress: bool = True, log
     if cfg.tracking_loop:
         t = time.perf_counter()
         lr = track_with_network(drive, ckpt, sidecar_dir=run_side, config=cfg.fusion,
-                                threads=cfg.threads, progress=progress)  # fmt: skip
+                                threads=cfg.threads, progress=progress, refine=fine)  # fmt: skip
         timings["tracking_loop_s"] = time.perf_counter() - t
         lm = build_metrics(m.name, m.truth, {"tracking_loop": (lr.filter_poses, lr.filter_cov_xy)},
                            lr.step_ms, float("nan"), m.datum)  # fmt: skip
@@ -368,6 +373,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("localize", help="the network over every frame of a drive -> crossview.csv")
     p.add_argument("--drive", type=Path, required=True)
     p.add_argument("--checkpoint", type=Path, default=DEFAULT_CHECKPOINT)
+    p.add_argument("--refine", type=Path, default=None, metavar="CKPT",
+                   help="a refinement stage run on a patch re-cut at each first estimate")  # fmt: skip
     p.add_argument(
         "--sidecars",
         type=Path,
@@ -410,7 +417,7 @@ def cmd_localize(args) -> int:
     side = args.sidecars or args.drive
     out = args.out or Path(side) / "crossview.csv"
     res = localize(args.drive, args.checkpoint, out, sidecar_dir=args.sidecars,
-                   batch_size=args.batch_size, threads=args.threads)  # fmt: skip
+                   batch_size=args.batch_size, threads=args.threads, refine=args.refine)  # fmt: skip
     print(f"prior          {res.prior_description}")
     print(f"localized      {res.rows_written} of {res.frames} frames in {res.seconds:.1f} s "
           f"({res.frames / max(res.seconds, 1e-9):.1f} frames/s) -> {out}")  # fmt: skip

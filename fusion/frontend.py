@@ -167,17 +167,22 @@ class FrameInput:
     satellite: np.ndarray  # (3, S, S) float32 in [0, 1]
     T_g_prior: np.ndarray  # prior in the raster georeference's ENU
     geo: GeoRef
+    index: int = -1  # the drive's frame (a refinement stage re-cuts its patch)
 
 
 class NetworkFrontEnd:
     """A loaded checkpoint with everything needed to turn a frame and a prior into a result."""
 
-    def __init__(self, checkpoint: Path, drive: KittiDrive, threads: int | None = None):
+    def __init__(self, checkpoint: Path, drive: KittiDrive, threads: int | None = None,
+                 refine: Path | None = None):  # fmt: skip
+        """``refine``: a refinement checkpoint (flownet/two_stage.py) run on a patch re-cut at
+        each first-stage estimate."""
         from flownet.inference import load_model
 
         # The cheap checks first, so bad input is reported before the model is loaded.
-        if not Path(checkpoint).is_file():
-            raise InputError(checkpoint, "checkpoint does not exist")
+        for path in (checkpoint, refine):
+            if path is not None and not Path(path).is_file():
+                raise InputError(path, "checkpoint does not exist")
         if not drive.has_images:
             raise InputError(drive.path, "drive has no image_02 frames for the network")
         if drive.calib is None:
@@ -190,6 +195,24 @@ class NetworkFrontEnd:
         self.drive = drive
         self.rig = drive.rig
         self.source = satellite_source(drive, self.m_per_px)
+        self.refiner = None
+        if refine is not None:
+            from flownet.two_stage import load_refiner
+
+            self.refiner = load_refiner(refine, self.model)
+            self.fine_px = int(self.refiner.model.cfg.sat_size_px)
+            self.fine_m_per_px = float(self.refiner.model.cfg.m_per_px)
+            self.fine_source = satellite_source(drive, self.fine_m_per_px)
+
+    def recut(self, f: FrameInput, T_prior_centre: np.ndarray) -> np.ndarray:
+        """The refinement's patch of frame ``f`` centred on a pose in its prior's frame (black
+        where it leaves the map: the first stage's patch was inside, this one is smaller)."""
+        from sequences.patches import cut_patch
+
+        img, geo = self.fine_source.raster(f.index)
+        T_g = compose(poses_between_datums(f.T_g_prior, f.geo.datum, geo.datum), T_prior_centre)
+        sat = cut_patch(img, geo, T_g, self.fine_px, self.fine_m_per_px)
+        return np.ascontiguousarray(sat.transpose(2, 0, 1), np.float32) / 255.0
 
     def prepare(self, i: int, T_w_prior: np.ndarray, datum: Datum) -> FrameInput | str:
         """Inputs of frame i around the prior (world ENU about ``datum``), or a decline reason."""
@@ -207,6 +230,7 @@ class NetworkFrontEnd:
             np.ascontiguousarray(sat.transpose(2, 0, 1), np.float32) / 255.0,
             T_g_prior,
             geo,
+            i,
         )
 
     def run(self, inputs: list[FrameInput], datum: Datum):
@@ -220,6 +244,8 @@ class NetworkFrontEnd:
             np.full(len(inputs), self.rig.camera_height_m, np.float32),
             np.stack([f.satellite for f in inputs]),
             np.full(len(inputs), self.m_per_px),
+            refiner=self.refiner,
+            recut=lambda j, centre: self.recut(inputs[j], centre),
         )
         out = []
         for f, p in zip(inputs, preds, strict=True):
@@ -257,14 +283,16 @@ def localize(
     threads: int | None = None,
     progress: bool = True,
     max_frames: int | None = None,
+    refine: Path | None = None,
 ) -> LocalizeResult:
-    """Run the network over every frame of a drive; write crossview.csv (atomically)."""
+    """Run the network over every frame of a drive; write crossview.csv (atomically).
+    ``refine``: a refinement checkpoint for a second, finer stage (flownet/two_stage.py)."""
     from tqdm import tqdm
 
     from sequences.sidecars import crossview_rows_from_enu, write_crossview_csv
 
     drive = open_drive(drive_path)
-    fe = NetworkFrontEnd(checkpoint, drive, threads=threads)
+    fe = NetworkFrontEnd(checkpoint, drive, threads=threads, refine=refine)
     datum = _drive_datum(drive, sidecar_dir)
     priors, how = gps_heading_prior(drive.path, sidecar_dir, datum)
     n = drive.n_frames if max_frames is None else min(drive.n_frames, int(max_frames))
@@ -352,6 +380,7 @@ def track_with_network(
     max_prior_sigma_m: float = 10.0,
     max_prior_yaw_sigma_deg: float = 5.0,
     measurements=None,
+    refine: Path | None = None,
 ) -> NetworkTrackResult:
     """The tracking loop: iSAM2's prediction of each new frame (the previous estimate carried
     forward by odometry, with the GPS so far) sets the centre and heading of the patch given
@@ -363,7 +392,7 @@ def track_with_network(
     this waits for GPS and odometry to fix the heading.
 
     ``measurements`` (``fusion.inputs.load_measurements`` without cross-view rows) replaces
-    the GPS and odometry read from ``sidecar_dir``.
+    the GPS and odometry read from ``sidecar_dir``; ``refine`` as for :func:`localize`.
     """
     from tqdm import tqdm
 
@@ -376,7 +405,7 @@ def track_with_network(
     m = measurements
     if m is None:
         m = load_measurements(drive_path, cfg, sidecar_dir=sidecar_dir, use_crossview=False)
-    fe = NetworkFrontEnd(checkpoint, drive, threads=threads)
+    fe = NetworkFrontEnd(checkpoint, drive, threads=threads, refine=refine)
     datum = m.datum
     tr = Tracker(cfg)
     n = m.n_frames

@@ -344,16 +344,20 @@ class CrossViewDataset(_PriorKnobs, Dataset):
         return rng.uniform(-1.0, 1.0, 3) * self.noise_scale
 
     # ------------------------------------------------------------------ item
-    def __getitem__(self, index: int) -> dict:
+    def _frame(self, index: int):
+        """Frame ``index``'s row, drive, satellite raster with its georeference, and T_w_cam."""
         if not 0 <= index < len(self.rows):
             raise IndexError(index)
         row = self.rows[index]
         info = self._drive(row)
         if self.layout == "synthetic":
             img, g = self._town_mosaic(info.town)
-            T_w_cam = info.T_w_cam[row.frame]
-        else:
-            img, g, T_w_cam = self._kitti_tile(row, info)
+            return row, info, img, g, info.T_w_cam[row.frame]
+        img, g, T_w_cam = self._kitti_tile(row, info)
+        return row, info, img, g, T_w_cam
+
+    def __getitem__(self, index: int) -> dict:
+        row, info, img, g, T_w_cam = self._frame(index)
         frac = self.noise_frac(index)
         T_w_prior = prior_from_noise(T_w_cam, frac, self.noise)
         sat = cut_patch(img, g, T_w_prior, self.sat_size_px, self.m_per_px)
@@ -374,6 +378,15 @@ class CrossViewDataset(_PriorKnobs, Dataset):
         ground, K = prepare_ground(info.drive.image(row.frame), calib, self.ground_size_wh)
         return make_item(ground, K, self.camera_height_m, sat, self.m_per_px, T_w_prior, T_w_cam,
                          frac, index)  # fmt: skip
+
+    def satellite_at(self, index: int, T_prior_centre) -> torch.Tensor:
+        """Frame ``index``'s patch (this data set's size and resolution) re-cut around a pose
+        given in the frame of its prior, ``T_prior_centre`` (forward m, left m, yaw rad): the
+        input of a refinement stage centred on a first estimate. ``(3, S, S)`` in [0, 1]."""
+        _, _, img, g, T_w_cam = self._frame(index)
+        T_w_prior = prior_from_noise(T_w_cam, self.noise_frac(index), self.noise)
+        T_w_centre = compose(T_w_prior, np.asarray(T_prior_centre, float))
+        return _to_chw(cut_patch(img, g, T_w_centre, self.sat_size_px, self.m_per_px))
 
 
 # ---------------------------------------------------------------------- the paper's other sets

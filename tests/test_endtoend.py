@@ -72,6 +72,34 @@ def test_localize_writes_every_frame_or_a_reason(tiny_setup, tmp_path):
         assert np.all(eig > 0) and np.all((rows.score >= 0) & (rows.score <= 1))
 
 
+def test_localize_with_a_refinement_stage(tiny_setup, tmp_path):
+    from flownet.checkpoint import load_checkpoint, save_checkpoint
+    from flownet.config import tiny_config
+    from flownet.model import DenseFlowNet
+
+    drive, side, ckpt, _ = tiny_setup
+    cfg = tiny_config()
+    fine_cfg = cfg.model_copy(
+        update={"name": "tiny-fine",
+                "model": cfg.model.model_copy(update={"m_per_px": 0.4})}
+    )  # fmt: skip
+    fine = DenseFlowNet(fine_cfg.model)
+    coarse_state = load_checkpoint(ckpt)["model"]
+    fine.ground_encoder.load_state_dict(
+        {k.split(".", 1)[1]: v for k, v in coarse_state.items() if k.startswith("ground_encoder.")}
+    )
+    save_checkpoint(tmp_path / "fine.pt", fine_cfg, fine)
+    out = tmp_path / "cv.csv"
+    assert main(["localize", "--drive", str(drive), "--checkpoint", str(ckpt), "--sidecars",
+                 str(side), "--out", str(out), "--refine", str(tmp_path / "fine.pt")]) == 0  # fmt: skip
+    plain = localize(drive, ckpt, tmp_path / "plain.csv", sidecar_dir=side, progress=False)
+    rows, rows_plain = read_crossview_csv(out), read_crossview_csv(tmp_path / "plain.csv")
+    assert len(rows) == plain.rows_written > 0  # the same frames, other (refined) poses
+    assert not np.allclose(rows.lat_deg, rows_plain.lat_deg, rtol=0, atol=1e-9)
+    assert main(["localize", "--drive", str(drive), "--checkpoint", str(ckpt), "--sidecars",
+                 str(side), "--out", str(out), "--refine", str(tmp_path / "none.pt")]) == 2  # fmt: skip
+
+
 def test_localize_declines_patches_off_the_map(tiny_setup, tmp_path):
     drive, _, ckpt, datum = tiny_setup
     d = open_drive(drive)

@@ -76,7 +76,7 @@ def add_eval_args(p: argparse.ArgumentParser) -> None:
         "--refine",
         default=None,
         metavar="CKPT",
-        help="a refinement stage (e.g. checkpoints/cpu-small-fine.pt) run on a patch re-cut at "
+        help="a refinement checkpoint (a cpu-small-fine run) run on a patch re-cut at "
         "each first-stage estimate (flownet/two_stage.py); the table is the refined pose's",
     )
     p.add_argument("--data", required=True, help="data set folder, or 'synthetic[:TOWNS]'")

@@ -200,15 +200,13 @@ def predict_split(model, cfg: FlownetConfig, data: str, split: str, limit=None, 
         else:
             out = first = model(*args, iters=iters)
             if fine_ds is not None:
-                from .two_stage import refine, refine_centres
+                from .two_stage import refine
 
-                centres = refine_centres(out)
-                here = idx[s : s + batch_size]
-                sat2 = torch.stack(
-                    [fine_ds.satellite_at(i, c) for i, c in zip(here, centres, strict=True)]
-                )
+                def recut(j, centre, here=idx[s : s + batch_size]):
+                    return fine_ds.satellite_at(here[j], centre)
+
                 coarse.append(out["pose"].numpy())
-                out = refine(refiner, out, *args[:3], sat2)
+                out = refine(refiner, out, *args[:3], recut)
                 preds.append(out["T_prior_cam"])
                 covs.append(out["cov_shape"])
                 refined.append(out["refined"])

@@ -87,14 +87,11 @@ def predict(model, ground, K, camera_height_m, satellite, m_per_px, iters: int |
         cov = shaped_covariance(out["cov_raw"].numpy(), out["n_eff"].numpy())
         calibration = model.calibration
     else:
-        from .two_stage import refine, refine_centres
+        from .two_stage import refine
 
         if recut is None:
             raise ValueError("predict: a refinement stage needs recut(i, T_prior_centre)")
-        centres = refine_centres(out)
-        sat2 = torch.stack([_as_batch(recut(i, c), "refinement patch", 4)[0]
-                            for i, c in enumerate(centres)])  # fmt: skip
-        out = refine(refiner, out, g, Kt, h, sat2)
+        out = refine(refiner, out, g, Kt, h, recut)
         pose, valid, cov = out["T_prior_cam"], out["valid"], out["cov_shape"]
         calibration = refiner.calibration
     if calibration is not None:

@@ -10,9 +10,8 @@ ground image is encoded once (:func:`load_refiner` checks it).
 
     refiner = load_refiner("checkpoints/cpu-small-fine.pt", coarse_model)
     out = coarse_model(ground, K, h, sat)                 # T_prior_cam of the first stage
-    centres = refine_centres(out)                          # (B, 3) in the prior's frame
-    sat2 = torch.stack([fine_ds.satellite_at(i, c) for i, c in zip(indices, centres)])
-    res = refine(refiner, out, ground, K, h, sat2)         # res["T_prior_cam"], ["cov_shape"]
+    res = refine(refiner, out, ground, K, h,               # res["T_prior_cam"], ["cov_shape"]
+                 recut=lambda j, centre: fine_ds.satellite_at(indices[j], centre))
 """
 
 from __future__ import annotations
@@ -22,10 +21,10 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from sequences.frames import compose, rot2
+from sequences.frames import compose
 
 from .checkpoint import CheckpointError
-from .noise_model import Calibration, shaped_covariance
+from .noise_model import Calibration, shaped_covariance, to_world
 
 
 @dataclass
@@ -62,25 +61,26 @@ def compose_refined(T_prior_centre: np.ndarray, T_centre_cam: np.ndarray, cov_ce
     """The refined pose and covariance in the original prior's frame: ``T_prior_cam =
     T_prior_centre * T_centre_cam``; the covariance (refinement frame) turned by the centre's
     yaw (the first stage's estimate is taken as exact: it only chose where to look)."""
-    T = compose(T_prior_centre, T_centre_cam)
-    R = np.zeros((len(T_prior_centre), 3, 3))
-    R[:, :2, :2] = rot2(np.asarray(T_prior_centre, float)[:, 2])
-    R[:, 2, 2] = 1.0
-    cov = np.einsum("nij,njk,nlk->nil", R, np.asarray(cov_centre, float), R)
-    return T, cov
+    centre = np.asarray(T_prior_centre, float)
+    return compose(centre, T_centre_cam), to_world(cov_centre, centre[:, 2])
 
 
 @torch.no_grad()
-def refine(refiner: Refiner, coarse_out: dict, ground, K, camera_height_m, satellite_fine,
+def refine(refiner: Refiner, coarse_out: dict, ground, K, camera_height_m, recut,
            iters: int | None = None) -> dict:  # fmt: skip
-    """Run the refinement on patches centred on :func:`refine_centres` of ``coarse_out``;
-    returns the refinement's own outputs plus, in the original prior's frame, ``T_prior_cam``
-    ``(B, 3)``, ``cov_shape`` ``(B, 3, 3)`` (uncalibrated, :func:`shaped_covariance`) and
-    ``valid``; ``refined`` says where the refinement's own solve was usable."""
-    feats = coarse_out.get("ground_features") if refiner.shares_ground else None
-    out = refiner.model(ground, K, camera_height_m, satellite_fine, iters=iters,
-                        ground_features=feats)  # fmt: skip
+    """Run the refinement on the patches ``recut(i, T_prior_centre)`` (frame ``i``'s patch at
+    the refinement's size and resolution, ``(3, S, S)`` in [0, 1], centred and turned on a pose
+    in its prior's frame) around :func:`refine_centres` of ``coarse_out``; returns the
+    refinement's own outputs plus, in the original prior's frame, ``T_prior_cam`` ``(B, 3)``,
+    ``cov_shape`` ``(B, 3, 3)`` (uncalibrated, :func:`shaped_covariance`) and ``valid``;
+    ``refined`` says where the refinement's own solve was usable."""
     centre = refine_centres(coarse_out)
+    satellite = torch.stack(
+        [torch.as_tensor(recut(i, c), dtype=torch.float32) for i, c in enumerate(centre)]
+    )
+    feats = coarse_out.get("ground_features") if refiner.shares_ground else None
+    out = refiner.model(ground, K, camera_height_m, satellite, iters=iters,
+                        ground_features=feats)  # fmt: skip
     shaped = shaped_covariance(out["cov_raw"].numpy(), out["n_eff"].numpy())
     T, cov = compose_refined(centre, out["pose"].double().numpy(), shaped)
     # Where the refinement's solve is degenerate (too few confident cells in the small patch)

@@ -170,6 +170,11 @@ class FrameInput:
     index: int = -1  # the drive's frame (a refinement stage re-cuts its patch)
 
 
+def _chw_unit(img: np.ndarray) -> np.ndarray:
+    """An 8-bit ``(H, W, 3)`` image as the network takes it: float32 ``(3, H, W)`` in [0, 1]."""
+    return np.ascontiguousarray(img.transpose(2, 0, 1), np.float32) / 255.0
+
+
 class NetworkFrontEnd:
     """A loaded checkpoint with everything needed to turn a frame and a prior into a result."""
 
@@ -211,8 +216,7 @@ class NetworkFrontEnd:
 
         img, geo = self.fine_source.raster(f.index)
         T_g = compose(poses_between_datums(f.T_g_prior, f.geo.datum, geo.datum), T_prior_centre)
-        sat = cut_patch(img, geo, T_g, self.fine_px, self.fine_m_per_px)
-        return np.ascontiguousarray(sat.transpose(2, 0, 1), np.float32) / 255.0
+        return _chw_unit(cut_patch(img, geo, T_g, self.fine_px, self.fine_m_per_px))
 
     def prepare(self, i: int, T_w_prior: np.ndarray, datum: Datum) -> FrameInput | str:
         """Inputs of frame i around the prior (world ENU about ``datum``), or a decline reason."""
@@ -225,9 +229,9 @@ class NetworkFrontEnd:
         sat = cut_patch(img, geo, T_g_prior, self.sat_px, self.m_per_px)
         ground, K = prepare_ground(self.drive.image(i), self.drive.calib, self.ground_wh)
         return FrameInput(
-            np.ascontiguousarray(ground.transpose(2, 0, 1), np.float32) / 255.0,
+            _chw_unit(ground),
             K.astype(np.float32),
-            np.ascontiguousarray(sat.transpose(2, 0, 1), np.float32) / 255.0,
+            _chw_unit(sat),
             T_g_prior,
             geo,
             i,

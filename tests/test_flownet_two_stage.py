@@ -82,7 +82,7 @@ def test_refinement_reuses_the_first_stage_ground_features(tmp_path):
     h = torch.full((B,), 1.65)
     out = coarse(ground, K, h, torch.rand(B, 3, m.sat_size_px, m.sat_size_px))
     sat2 = torch.rand(B, 3, 64, 64)
-    res = refine(refiner, out, ground, K, h, sat2)
+    res = refine(refiner, out, ground, K, h, recut=lambda j, centre: sat2[j])
     with torch.no_grad():
         alone = refiner.model(ground, K, h, sat2)  # its own ground encoding: the same numbers
     torch.testing.assert_close(res["pose"], alone["pose"])

@@ -150,6 +150,12 @@ def add_eval_args(p: argparse.ArgumentParser) -> None:
         "weights = visibility only, or the GRU started at zero flow (not the paper's retrained "
         "ablations; cheap ones that say what each part is worth to these weights)",
     )
+    p.add_argument(
+        "--crossview-drive",
+        default=None,
+        help="a drive written from this split by `satfuse export-drive`: write the estimates "
+        "into its crossview.csv (for satfuse compare)",
+    )
     p.add_argument("--viz", type=int, default=0, help="write N figures like the paper's Fig. 5")
     p.add_argument("--out", default=None, help="folder for metrics.json, per-frame CSV and figures")
     p.add_argument("--threads", type=int, default=None)
@@ -170,6 +176,8 @@ def run_eval(args) -> int:
     print()
     if result.get("paper_table"):
         print(result["paper_table"])
+    if result.get("crossview_csv"):
+        print(f"crossview.csv  {result['crossview_csv']}", file=sys.stderr)
     return 0
 
 

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from sequences.errors import ConfigError
+from sequences.errors import ConfigError, InputError
 from sequences.frames import wrap_angle
 from sequences.io import atomic_write
 
@@ -313,6 +313,8 @@ def evaluate(model, cfg, data, split, limit=None, batch_size=4, iters=None, cali
             **calibration.as_dict(),
         }
     if calibration is not None:
+        # per frame, in the query patch's (forward, left, yaw) axes: what a crossview.csv needs
+        res["cov_calibrated"] = calibration.apply(res["cov_shape"])
         result["coverage"] = coverage(
             calibration.apply(res["cov_shape"][ok]), res["T_pred"][ok], res["T_true"][ok]
         )
@@ -373,19 +375,19 @@ def evaluate_cli(args) -> dict:
     model = load_model(args.checkpoint)
     cfg = model.flownet_config
     refiner = None
-    if getattr(args, "refine", None):
+    if args.refine:
         from .two_stage import load_refiner
 
         refiner = load_refiner(args.refine, model)
     switches = {"no-confidence": {"use_confidence": False},
                 "zero-flow-init": {"init_flow_from_correlation": False}}  # fmt: skip
-    for name in getattr(args, "inference_ablation", []) or []:
+    for name in args.inference_ablation:
         # The forward pass reads these flags from model.cfg at every call; weights unchanged.
         model.cfg = model.cfg.model_copy(update=switches[name])
         cfg = cfg.model_copy(update={"model": model.cfg})
     calibration = model.calibration if not args.calibrate_on else None
-    runs = eval_runs(args.split, orientation_of(args), getattr(args, "heading_hypotheses", 16),
-                     getattr(args, "rotation_range_deg", 180.0), cfg.model.camera_model)  # fmt: skip
+    runs = eval_runs(args.split, orientation_of(args), args.heading_hypotheses,
+                     args.rotation_range_deg, cfg.model.camera_model)  # fmt: skip
     results = {}
     for run in runs:
         results[run["name"]] = evaluate(
@@ -394,14 +396,17 @@ def evaluate_cli(args) -> dict:
             calibration_frames=args.calibration_frames, calibration=calibration, viz=args.viz,
             out_dir=args.out, every=args.every, rotation_range_deg=run["rotation_range_deg"],
             heading_hypotheses=run["heading_hypotheses"], name=run["name"],
-            heading_select=getattr(args, "heading_select", "correlation"),
-            heading_refine=getattr(args, "heading_refine", 1),
-            extra={"inference_ablation": list(getattr(args, "inference_ablation", [])),
+            heading_select=args.heading_select, heading_refine=args.heading_refine,
+            extra={"inference_ablation": list(args.inference_ablation),
                    **({"refine": refiner.path, "refine_shares_ground": refiner.shares_ground}
                       if refiner else {})},
             refiner=refiner,
         )  # fmt: skip
     first = next(iter(results.values()))
+    if args.crossview_drive:
+        if len(results) > 1:
+            raise ConfigError("eval --crossview-drive: give one split (the drive's)")
+        first["crossview_csv"] = write_split_crossview(args.crossview_drive, args.data, first)
     table_name = paper_table_name(args.data, cfg.model.camera_model)
     first["runs"] = results
     first["paper_table"] = format_paper_table(
@@ -410,10 +415,36 @@ def evaluate_cli(args) -> dict:
     return first
 
 
+def write_split_crossview(drive: str | Path, data: str, result: dict) -> Path:
+    """``DRIVE/crossview.csv`` from one split's run, for a drive that ``satfuse export-drive``
+    wrote from that split: the calibrated estimates as vehicle poses in the drive's world
+    (:func:`sequences.split_drive.crossview_rows_for_split`); degenerate frames left out."""
+    from sequences.sidecars import write_crossview_csv
+    from sequences.split_drive import SPLIT_DRIVE_FILE, crossview_rows_for_split, read_split_drive
+
+    meta = read_split_drive(drive)
+    if Path(meta["source"]) != Path(data).resolve() or meta["split"] != result["split"]:
+        raise InputError(
+            Path(drive) / SPLIT_DRIVE_FILE,
+            f"exported from {meta['source']} split {meta['split']}, not {data} {result['split']}",
+        )
+    fr = result["frames"]
+    if fr.get("cov_calibrated") is None:
+        raise ConfigError(
+            "eval --crossview-drive: the covariances need a calibration (--calibrate-on a "
+            "split, or a checkpoint exported with one)"
+        )
+    ok = fr["valid"].astype(bool)
+    rows = crossview_rows_for_split(drive, fr["indices"][ok], fr["T_pred"][ok], fr["T_true"][ok],
+                                    fr["cov_calibrated"][ok], fr["score"][ok])  # fmt: skip
+    path = Path(drive) / "crossview.csv"
+    write_crossview_csv(path, rows)
+    return path
+
+
 def orientation_of(args) -> str:
-    if getattr(args, "unknown_orientation", False):
-        return "unknown"
-    return getattr(args, "orientation", "aligned") or "aligned"
+    """``satfuse eval``'s orientation: ``--unknown-orientation`` is ``--orientation unknown``."""
+    return "unknown" if args.unknown_orientation else args.orientation
 
 
 def eval_runs(splits: str, orientation: str, heading_hypotheses: int, rotation_range_deg: float,

@@ -23,7 +23,13 @@ from pathlib import Path
 import numpy as np
 
 from sequences.errors import InputError
-from sequences.frames import Datum, compose, geodetic_to_enu, inverse, poses_between_datums
+from sequences.frames import (
+    Datum,
+    camera_to_vehicle,
+    compose,
+    geodetic_to_enu,
+    poses_between_datums,
+)
 from sequences.kitti_raw import KittiDrive, open_drive
 from sequences.satmap import GeoRef, highlyaccurate_m_per_px, read_georef
 
@@ -96,24 +102,6 @@ def satellite_source(drive: KittiDrive, m_per_px: float) -> SatelliteSource:
 
 
 # ----------------------------------------------------------------------------- rig
-
-
-def camera_to_vehicle(T_w_cam: np.ndarray, cov_cam: np.ndarray | None, T_veh_cam: np.ndarray):
-    """``T_w_veh = T_w_cam * inverse(T_veh_cam)`` and the covariance moved with it.
-
-    With ``T_cam_veh = (a, b, c)``: ``p_veh = p_cam + R(yaw_cam) (a, b)``, so
-    ``d p_veh / d yaw_cam = R'(yaw_cam) (a, b)`` fills the Jacobian's third column.
-    """
-    T_cam_veh = inverse(T_veh_cam)
-    T_w_veh = compose(T_w_cam, T_cam_veh)
-    if cov_cam is None:
-        return T_w_veh, None
-    yaw = float(T_w_cam[2])
-    a, b = float(T_cam_veh[0]), float(T_cam_veh[1])
-    J = np.eye(3)
-    J[0, 2] = -np.sin(yaw) * a - np.cos(yaw) * b
-    J[1, 2] = np.cos(yaw) * a - np.sin(yaw) * b
-    return T_w_veh, J @ cov_cam @ J.T
 
 
 # ----------------------------------------------------------------------------- priors

@@ -1,4 +1,5 @@
-"""Sub-commands of floor 1: ``inspect`` and ``sensors`` (and ``simulate``, from the synthetic-town module)."""
+"""Sub-commands of floor 1: ``inspect``, ``sensors``, ``export-drive`` (and ``simulate``, from the
+synthetic-town module)."""
 
 from __future__ import annotations
 
@@ -46,6 +47,22 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--out", type=Path, default=None, help="folder for the CSVs (default: the drive folder)"
     )
     p.set_defaults(func=cmd_sensors)
+
+    p = sub.add_parser(
+        "export-drive",
+        help="a Ford log or Oxford traversal split as a drive folder (ground truth, times)",
+    )
+    p.add_argument("--data", type=Path, required=True, help="Ford or Oxford data set folder")
+    p.add_argument("--split", required=True, help="Ford log<N>-test|train, Oxford val|test1..3")
+    p.add_argument("--out", type=Path, required=True, help="drive folder to write")
+    p.add_argument(
+        "--nominal-speed",
+        type=float,
+        default=8.0,
+        help="Oxford (rows carry no times): m/s at which the frames are taken to be driven",
+    )
+    p.add_argument("--overwrite", action="store_true")
+    p.set_defaults(func=cmd_export_drive)
 
     # The synthetic-town generator registers `simulate` when it is present.
     try:
@@ -150,4 +167,22 @@ def cmd_sensors(args: argparse.Namespace) -> int:
         rows = simulate_crossview(poses, drive.t_s, datum, cv_preset, args.seed)
         write_crossview_csv(out / "crossview.csv", rows)
         print(f"crossview.csv  {len(rows)} rows ({args.crossview}) -> {out / 'crossview.csv'}")
+    return 0
+
+
+def cmd_export_drive(args: argparse.Namespace) -> int:
+    from .split_drive import open_split_track, write_split_drive
+
+    if not args.nominal_speed > 0:
+        raise InputError(args.data, f"--nominal-speed {args.nominal_speed}: must be positive")
+    track = open_split_track(args.data, args.split, args.nominal_speed)
+    out = write_split_drive(track, args.out, overwrite=args.overwrite)
+    span_s = (track.t_ns[-1] - track.t_ns[0]) / 1e9
+    times = (f"nominal times at {track.nominal_speed_mps:g} m/s" if track.nominal_times
+             else "times from the image names")  # fmt: skip
+    print(
+        f"{track.layout} {track.split}: {len(track)} frames over {span_s:.1f} s ({times}) -> {out}"
+    )
+    print(f"next: satfuse sensors --drive {out}; satfuse eval ... --crossview-drive {out}; "
+          f"satfuse compare --drive {out}")  # fmt: skip
     return 0

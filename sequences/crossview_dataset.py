@@ -493,10 +493,7 @@ class FordDataset(_ReaderDataset):
         self.log = open_ford_log(root, log_number, split)
         self.split = split
         self.camera_height_m = float(camera_height_m)
-        c = self.log.calib
-        z_b = c.R_body_cam[:, 2]  # optical axis in the FRD body frame
-        self.T_body_cam = np.array([c.t_body_cam_m[0], -c.t_body_cam_m[1],
-                                    np.arctan2(-z_b[1], z_b[0])])  # fmt: skip
+        self.T_body_cam = self.log.T_body_cam
 
     def __len__(self) -> int:
         return len(self.log)

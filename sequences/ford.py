@@ -341,12 +341,15 @@ class FordLog:
         yaw_local = np.pi / 2 - np.radians([yaw_ned_deg(r.q_wxyz) for r in self.rows])
         yaw = wrap_angle(heading_local_to_datum(yaw_local, lat, lon, self.datum))
         T_w_body = np.stack([en[:, 0], en[:, 1], yaw], axis=-1)
-        # Camera centre and optical axis in NED, then the planar camera pose in the body frame
-        # (forward, left): NED body axes are x forward, y right.
+        return T_w_body, compose(T_w_body, self.T_body_cam)
+
+    @property
+    def T_body_cam(self) -> np.ndarray:
+        """The front-left camera's planar pose (forward m, left m, yaw rad) in the body frame,
+        from its centre and optical axis in NED (body axes x forward, y right)."""
         p_b = self.calib.t_body_cam_m
         z_b = self.calib.R_body_cam[:, 2]
-        T_body_cam = np.array([p_b[0], -p_b[1], np.arctan2(-z_b[1], z_b[0])])
-        return T_w_body, compose(T_w_body, T_body_cam)
+        return np.array([p_b[0], -p_b[1], np.arctan2(-z_b[1], z_b[0])])
 
     def item(self, index: int, noise_frac_uvt=None) -> FordItem:
         """Row ``index``; ``noise_frac_uvt`` overrides (u, v, theta) (e.g. drawn for training)."""

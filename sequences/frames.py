@@ -41,6 +41,7 @@ from .errors import InputError
 __all__ = [
     "Datum",
     "between",
+    "camera_to_vehicle",
     "compose",
     "cov_world_to_body",
     "enu_to_geodetic",
@@ -226,6 +227,26 @@ def cov_world_to_body(cov_world, yaw_rad) -> np.ndarray:
     R[..., :2, :2] = rot2(np.asarray(yaw_rad, dtype=float))
     R[..., 2, 2] = 1.0
     return np.swapaxes(R, -1, -2) @ S @ R
+
+
+def camera_to_vehicle(T_w_cam, cov_cam, T_veh_cam):
+    """``T_w_veh = T_w_cam * inverse(T_veh_cam)`` and the covariance moved with it.
+
+    ``T_w_cam`` is ``(..., 3)``; ``cov_cam`` (world (x, y, yaw) axes, ``(..., 3, 3)``) may be
+    None. With ``T_cam_veh = (a, b, c)``: ``p_veh = p_cam + R(yaw_cam) (a, b)``, so
+    ``d p_veh / d yaw_cam = R'(yaw_cam) (a, b)`` fills the Jacobian's third column.
+    """
+    T_w_cam = np.asarray(T_w_cam, dtype=float)
+    T_cam_veh = inverse(T_veh_cam)
+    T_w_veh = compose(T_w_cam, T_cam_veh)
+    if cov_cam is None:
+        return T_w_veh, None
+    yaw = T_w_cam[..., 2]
+    a, b = float(T_cam_veh[0]), float(T_cam_veh[1])
+    J = np.broadcast_to(np.eye(3), yaw.shape + (3, 3)).copy()
+    J[..., 0, 2] = -np.sin(yaw) * a - np.cos(yaw) * b
+    J[..., 1, 2] = np.cos(yaw) * a - np.sin(yaw) * b
+    return T_w_veh, J @ np.asarray(cov_cam, dtype=float) @ np.swapaxes(J, -1, -2)
 
 
 def rigid_fit_2d(src_xy, dst_xy) -> tuple[np.ndarray, np.ndarray, float]:

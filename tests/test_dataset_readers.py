@@ -283,14 +283,17 @@ def _pixel_to_utm(col, row):
     return np.linalg.solve(A[:2, :2].T, np.array([col, row]) - A[2, :2])
 
 
-def _write_oxford(root):
+def _write_oxford(root, pts=None, yaws=None, image_px=8):
+    """An Oxford folder with rows at map pixels ``pts[split]`` (col, row) and their yaws."""
     root.mkdir(parents=True)
     _png(root / "satellite_map_new.png")
-    pts = {"train": [(1234.4, 987.6), (5000.0, 6000.0)],
-           "val": [(7000.0, 7000.0)],
-           "test1": [(1234.4, 987.6), (3000.0, 3000.0)],
-           "test2": [(4000.0, 4000.0), (4100.0, 4100.0), (4200.0, 4200.0)],
-           "test3": [(9000.0, 9000.0)]}  # fmt: skip
+    pts = pts or {"train": [(1234.4, 987.6), (5000.0, 6000.0)],
+                  "val": [(7000.0, 7000.0)],
+                  "test1": [(1234.4, 987.6), (3000.0, 3000.0)],
+                  "test2": [(4000.0, 4000.0), (4100.0, 4100.0), (4200.0, 4200.0)],
+                  "test3": [(9000.0, 9000.0)]}  # fmt: skip
+    yaws = yaws or {"train": [math.pi / 2, 0.0], "val": [1.0],
+                    "test": list(np.arange(6, dtype=float) * 0.1)}  # fmt: skip
     trav = {"train": "2015-06-26-08-09-43", "val": "2015-08-17-10-42-18",
             "test1": "2015-08-14-14-54-57", "test2": "2015-08-12-15-04-18",
             "test3": "2015-02-10-11-58-05"}  # fmt: skip
@@ -303,12 +306,11 @@ def _write_oxford(root):
         for col, row in plist:
             e, n = (float(x) for x in _pixel_to_utm(col, row))
             name = f"{e!r}_{n!r}.png"
-            _png(root / trav[split] / "ground" / name)
+            _png(root / trav[split] / "ground" / name, size=image_px)
             lines.append(f"{trav[split]}/ground/{name} {trav[split]}/satellite/{name} {e!r} {n!r}")
         (split_dir / files[split]).write_text("\n".join(lines) + "\n")
-    np.save(split_dir / "train_yaw.npy", np.array([math.pi / 2, 0.0]))
-    np.save(split_dir / "val_yaw.npy", np.array([1.0]))
-    np.save(split_dir / "test_yaw.npy", np.arange(6, dtype=float) * 0.1)
+    for name, y in yaws.items():
+        np.save(split_dir / f"{name}_yaw.npy", np.asarray(y, dtype=float))
     return root
 
 

@@ -49,6 +49,7 @@ __all__ = [
     "heading_local_to_datum",
     "inverse",
     "lateral_longitudinal",
+    "planar_poses_to_geodetic",
     "poses_between_datums",
     "rigid_fit_2d",
     "rot2",
@@ -227,6 +228,15 @@ def cov_world_to_body(cov_world, yaw_rad) -> np.ndarray:
     R[..., :2, :2] = rot2(np.asarray(yaw_rad, dtype=float))
     R[..., 2, 2] = 1.0
     return np.swapaxes(R, -1, -2) @ S @ R
+
+
+def planar_poses_to_geodetic(poses_enu, datum: Datum) -> tuple[np.ndarray, np.ndarray]:
+    """``(N, 3)`` planar poses in ENU about ``datum`` -> geodetic ``(N, 3)`` (lat, lon, alt; on
+    the datum's plane, height 0) and each heading in its own local ENU (not wrapped): the
+    inverse of what :func:`sequences.kitti_raw.oxts_poses_enu` reads."""
+    p = np.asarray(poses_enu, dtype=float).reshape(-1, 3)
+    lla = enu_to_geodetic(p[:, 0], p[:, 1], np.zeros(p.shape[0]), datum)
+    return lla, heading_local_to_datum(p[:, 2], lla[:, 0], lla[:, 1], datum, inverse=True)
 
 
 def camera_to_vehicle(T_w_cam, cov_cam, T_veh_cam):

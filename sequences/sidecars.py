@@ -26,8 +26,7 @@ import numpy as np
 from .errors import InputError
 from .frames import (
     Datum,
-    enu_to_geodetic,
-    heading_local_to_datum,
+    planar_poses_to_geodetic,
     rot2,
     validate_latlon,
     wrap_angle,
@@ -233,8 +232,7 @@ def crossview_rows_from_enu(
     """
     p = np.asarray(poses_enu, dtype=float).reshape(-1, 3)
     cov = np.asarray(cov_world, dtype=float).reshape(-1, 3, 3)
-    lla = enu_to_geodetic(p[:, 0], p[:, 1], np.zeros(p.shape[0]), datum)
-    yaw_local = heading_local_to_datum(p[:, 2], lla[:, 0], lla[:, 1], datum, inverse=True)
+    lla, yaw_local = planar_poses_to_geodetic(p, datum)
     R = np.zeros_like(cov)
     R[:, :2, :2] = rot2(wrap_angle(yaw_local - p[:, 2]))
     R[:, 2, 2] = 1.0

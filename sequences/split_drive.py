@@ -40,8 +40,7 @@ from .frames import (
     camera_to_vehicle,
     compose,
     cov_world_to_body,
-    enu_to_geodetic,
-    heading_local_to_datum,
+    planar_poses_to_geodetic,
     wrap_angle,
 )
 from .kitti_raw import OXTS_FIELDS, format_oxts_line, open_drive, write_timestamps
@@ -161,13 +160,11 @@ def _oxts_rows(track: SplitTrack) -> np.ndarray:
     """(N, 30) OXTS fields: position and local yaw of the vehicle, velocities by differences."""
     T = track.T_w_veh
     n = len(track)
-    lla = enu_to_geodetic(T[:, 0], T[:, 1], np.zeros(n), track.datum)
-    yaw_local = wrap_angle(heading_local_to_datum(T[:, 2], lla[:, 0], lla[:, 1], track.datum,
-                                                  inverse=True))  # fmt: skip
+    lla, yaw_local = planar_poses_to_geodetic(T, track.datum)
     col = {k: i for i, k in enumerate(OXTS_FIELDS)}
     rows = np.zeros((n, len(OXTS_FIELDS)))
     rows[:, col["lat"]], rows[:, col["lon"]] = lla[:, 0], lla[:, 1]
-    rows[:, col["yaw"]] = yaw_local
+    rows[:, col["yaw"]] = wrap_angle(yaw_local)
     if n > 1:
         t_s = track.t_ns / NS_PER_S
         v_en = np.gradient(T[:, :2], t_s, axis=0)

@@ -20,7 +20,7 @@ import cv2
 import numpy as np
 
 from ..errors import ConfigError, InputError
-from ..frames import compose, enu_to_geodetic, heading_local_to_datum, wrap_angle
+from ..frames import compose, planar_poses_to_geodetic, wrap_angle
 from ..io import atomic_dir, atomic_write_bytes
 from ..kitti_raw import (
     NS_PER_S,
@@ -243,10 +243,7 @@ def oxts_rows(traj: Trajectory, world: World) -> np.ndarray:
     """(N, 30) OXTS fields of a trajectory: geodetic position about the town's datum, local
     yaw, and velocities / accelerations / angular rates of the motion."""
     n = len(traj.t_ns)
-    lla = enu_to_geodetic(traj.T_w_veh[:, 0], traj.T_w_veh[:, 1], np.zeros(n), world.datum)
-    yaw_local = heading_local_to_datum(
-        traj.T_w_veh[:, 2], lla[:, 0], lla[:, 1], world.datum, inverse=True
-    )
+    lla, yaw_local = planar_poses_to_geodetic(traj.T_w_veh, world.datum)
     v = traj.speed_mps
     rows = np.zeros((n, len(OXTS_FIELDS)))
     col = {k: i for i, k in enumerate(OXTS_FIELDS)}

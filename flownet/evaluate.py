@@ -316,7 +316,7 @@ def evaluate(model, cfg, data, split, limit=None, batch_size=4, iters=None, cali
         # per frame, in the query patch's (forward, left, yaw) axes: what a crossview.csv needs
         res["cov_calibrated"] = calibration.apply(res["cov_shape"])
         result["coverage"] = coverage(
-            calibration.apply(res["cov_shape"][ok]), res["T_pred"][ok], res["T_true"][ok]
+            res["cov_calibrated"][ok], res["T_pred"][ok], res["T_true"][ok]
         )
         result.update(calibration.as_dict())
     result["frames"] = res
@@ -388,6 +388,9 @@ def evaluate_cli(args) -> dict:
     calibration = model.calibration if not args.calibrate_on else None
     runs = eval_runs(args.split, orientation_of(args), args.heading_hypotheses,
                      args.rotation_range_deg, cfg.model.camera_model)  # fmt: skip
+    target = None
+    if args.crossview_drive:  # checked before the network runs, not after the whole eval
+        target = open_crossview_drive(args.crossview_drive, args.data, runs)
     results = {}
     for run in runs:
         results[run["name"]] = evaluate(
@@ -403,10 +406,8 @@ def evaluate_cli(args) -> dict:
             refiner=refiner,
         )  # fmt: skip
     first = next(iter(results.values()))
-    if args.crossview_drive:
-        if len(results) > 1:
-            raise ConfigError("eval --crossview-drive: give one split (the drive's)")
-        first["crossview_csv"] = write_split_crossview(args.crossview_drive, args.data, first)
+    if target is not None:
+        first["crossview_csv"] = write_split_crossview(target, first)
     table_name = paper_table_name(args.data, cfg.model.camera_model)
     first["runs"] = results
     first["paper_table"] = format_paper_table(
@@ -415,19 +416,30 @@ def evaluate_cli(args) -> dict:
     return first
 
 
-def write_split_crossview(drive: str | Path, data: str, result: dict) -> Path:
-    """``DRIVE/crossview.csv`` from one split's run, for a drive that ``satfuse export-drive``
-    wrote from that split: the calibrated estimates as vehicle poses in the drive's world
-    (:func:`sequences.split_drive.crossview_rows_for_split`); degenerate frames left out."""
-    from sequences.sidecars import write_crossview_csv
-    from sequences.split_drive import SPLIT_DRIVE_FILE, crossview_rows_for_split, read_split_drive
+def open_crossview_drive(drive: str | Path, data: str, runs: list[dict]):
+    """The drive of ``eval --crossview-drive``, which ``satfuse export-drive`` must have written
+    from the one split evaluated (:class:`sequences.split_drive.SplitDrive`)."""
+    from sequences.split_drive import SPLIT_DRIVE_FILE, read_split_drive
 
-    meta = read_split_drive(drive)
-    if Path(meta["source"]) != Path(data).resolve() or meta["split"] != result["split"]:
+    if len(runs) > 1:
+        raise ConfigError("eval --crossview-drive: give one split (the drive's)")
+    sd = read_split_drive(drive)
+    split = runs[0]["split"]
+    if Path(sd.meta["source"]) != Path(data).resolve() or sd.meta["split"] != split:
         raise InputError(
             Path(drive) / SPLIT_DRIVE_FILE,
-            f"exported from {meta['source']} split {meta['split']}, not {data} {result['split']}",
+            f"exported from {sd.meta['source']} split {sd.meta['split']}, not {data} {split}",
         )
+    return sd
+
+
+def write_split_crossview(split_drive, result: dict) -> Path:
+    """``DRIVE/crossview.csv`` from one split's run (:func:`open_crossview_drive`): the
+    calibrated estimates as vehicle poses in the drive's world
+    (:func:`sequences.split_drive.crossview_rows_for_split`); degenerate frames left out."""
+    from sequences.sidecars import write_crossview_csv
+    from sequences.split_drive import crossview_rows_for_split
+
     fr = result["frames"]
     if fr.get("cov_calibrated") is None:
         raise ConfigError(
@@ -435,9 +447,9 @@ def write_split_crossview(drive: str | Path, data: str, result: dict) -> Path:
             "split, or a checkpoint exported with one)"
         )
     ok = fr["valid"].astype(bool)
-    rows = crossview_rows_for_split(drive, fr["indices"][ok], fr["T_pred"][ok], fr["T_true"][ok],
+    rows = crossview_rows_for_split(split_drive, fr["indices"][ok], fr["T_pred"][ok], fr["T_true"][ok],
                                     fr["cov_calibrated"][ok], fr["score"][ok])  # fmt: skip
-    path = Path(drive) / "crossview.csv"
+    path = split_drive.drive.path / "crossview.csv"
     write_crossview_csv(path, rows)
     return path
 

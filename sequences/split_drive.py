@@ -43,12 +43,13 @@ from .frames import (
     planar_poses_to_geodetic,
     wrap_angle,
 )
-from .kitti_raw import OXTS_FIELDS, format_oxts_line, open_drive, write_timestamps
+from .kitti_raw import OXTS_FIELDS, KittiDrive, format_oxts_line, open_drive, write_timestamps
 from .sidecars import MIN_EPOCH_S, CrossviewRows, crossview_rows_from_enu
 
 __all__ = [
     "MIN_FRAME_DT_S",
     "SPLIT_DRIVE_FILE",
+    "SplitDrive",
     "SplitTrack",
     "crossview_rows_for_split",
     "open_split_track",
@@ -88,7 +89,7 @@ def _ford_track(root: Path, split: str, log_number: int, split_kind: str) -> Spl
     log = open_ford_log(root, log_number, split_kind)
     t_us = []
     for r in log.rows:
-        stem = r.image_name[: -len(".png")] if r.image_name.endswith(".png") else r.image_name
+        stem = Path(r.image_name).stem
         if not stem.isdigit() or int(stem) < MIN_EPOCH_S * 1e6:
             raise InputError(
                 log.pose_file, f"image name '{r.name}' is not a time in microseconds", r.line
@@ -204,8 +205,16 @@ def write_split_drive(track: SplitTrack, drive_path: str | Path, overwrite: bool
     return drive_path
 
 
-def read_split_drive(drive_path: str | Path) -> dict:
-    """``split_drive.json`` of an exported drive (checked against the drive's frame count)."""
+@dataclass(frozen=True)
+class SplitDrive:
+    """An exported drive, opened, with its ``split_drive.json``."""
+
+    drive: KittiDrive
+    meta: dict
+
+
+def read_split_drive(drive_path: str | Path) -> SplitDrive:
+    """An exported drive and its ``split_drive.json`` (checked against its frame count)."""
     path = Path(drive_path) / SPLIT_DRIVE_FILE
     if not path.is_file():
         raise InputError(path, "not an exported split drive (run satfuse export-drive)")
@@ -216,29 +225,31 @@ def read_split_drive(drive_path: str | Path) -> dict:
         ok = False
     if not ok:
         raise InputError(path, f"not a {SPLIT_DRIVE_FORMAT} file")
-    n = open_drive(drive_path).n_frames
-    if n != meta["frames"]:
-        raise InputError(path, f"{meta['frames']} frames recorded, but the drive has {n}")
-    return meta
+    drive = open_drive(drive_path)
+    if drive.n_frames != meta["frames"]:
+        raise InputError(
+            path, f"{meta['frames']} frames recorded, but the drive has {drive.n_frames}"
+        )
+    return SplitDrive(drive, meta)
 
 
 def crossview_rows_for_split(
-    drive_path: str | Path,
+    split_drive: SplitDrive,
     split_index: np.ndarray,
     T_prior_pred: np.ndarray,
     T_prior_true: np.ndarray,
     cov_prior: np.ndarray,
     score: np.ndarray,
 ) -> CrossviewRows:
-    """crossview.csv rows of an exported drive from a split's estimates.
+    """crossview.csv rows of an exported drive (:func:`read_split_drive`) from a split's
+    estimates.
 
     ``split_index`` (K,) are split rows; ``T_prior_pred`` and ``T_prior_true`` (K, 3) the
     estimated and true camera in each query patch's frame; ``cov_prior`` (K, 3, 3) the
     estimate's (forward, left, yaw) covariance in that frame. Rows come out in time order,
     as poses of the vehicle (see the module docstring).
     """
-    meta = read_split_drive(drive_path)
-    drive = open_drive(drive_path)
+    drive, meta = split_drive.drive, split_drive.meta
     frame_of = np.full(meta["frames"], -1)
     frame_of[np.asarray(meta["order"], int)] = np.arange(meta["frames"])
     split_index = np.asarray(split_index, int)

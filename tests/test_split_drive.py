@@ -18,6 +18,7 @@ from sequences.split_drive import (
     MIN_FRAME_DT_S,
     crossview_rows_for_split,
     open_split_track,
+    read_split_drive,
     write_split_drive,
 )
 from tests.test_dataset_readers import _ford_row, _paint, _write_ford, _write_oxford
@@ -124,7 +125,8 @@ def test_crossview_rows_carry_the_split_error_into_the_drive(tmp_path, layout):
     R = np.zeros((3, 3, 3))
     R[:, :2, :2], R[:, 2, 2] = rot2(T_true[:, 2]), 1.0
     cov_prior = R @ np.diag([4.0, 1.0, 0.01]) @ np.swapaxes(R, 1, 2)
-    cv = crossview_rows_for_split(drive_path, idx, T_pred, T_true, cov_prior, np.full(3, 0.7))
+    cv = crossview_rows_for_split(read_split_drive(drive_path), idx, T_pred, T_true, cov_prior,
+                                  np.full(3, 0.7))  # fmt: skip
     drive = open_drive(drive_path)
     frame_of = np.argsort(track.order)
     k = frame_of[idx]

@@ -18,18 +18,23 @@ from __future__ import annotations
 import torch
 
 
+def mirror_views(ground: torch.Tensor, K: torch.Tensor, satellite: torch.Tensor):
+    """``(ground, K, satellite)`` of every item of a batch mirrored about the prior's forward axis."""
+    K_m = K.clone()
+    K_m[:, 0, 2] = (ground.shape[-1] - 1) - K[:, 0, 2]
+    return ground.flip(-1), K_m, satellite.flip(-1)
+
+
 def mirror_batch(batch: dict, which: torch.Tensor) -> dict:
     """Mirror the items where ``which`` (bool, shape (B,)) is true; returns a new dict."""
     if not bool(which.any()):
         return batch
     out = dict(batch)
+    ground_m, K_m, satellite_m = mirror_views(batch["ground"], batch["K"], batch["satellite"])
     w = which.view(-1, 1, 1, 1)
-    out["ground"] = torch.where(w, batch["ground"].flip(-1), batch["ground"])
-    out["satellite"] = torch.where(w, batch["satellite"].flip(-1), batch["satellite"])
-    K = batch["K"].clone()
-    width = batch["ground"].shape[-1]
-    K[which, 0, 2] = (width - 1) - K[which, 0, 2]
-    out["K"] = K
+    out["ground"] = torch.where(w, ground_m, batch["ground"])
+    out["satellite"] = torch.where(w, satellite_m, batch["satellite"])
+    out["K"] = torch.where(which.view(-1, 1, 1), K_m, batch["K"])
     T = batch["T_prior_cam"].clone()
     T[which, 1] = -T[which, 1]
     T[which, 2] = -T[which, 2]

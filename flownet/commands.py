@@ -145,10 +145,18 @@ def add_eval_args(p: argparse.ArgumentParser) -> None:
         "--inference-ablation",
         action="append",
         default=[],
-        choices=["no-confidence", "zero-flow-init"],
-        help="switch a part of the trained network off at inference (repeatable): Procrustes "
-        "weights = visibility only, or the GRU started at zero flow (not the paper's retrained "
-        "ablations; cheap ones that say what each part is worth to these weights)",
+        choices=["no-confidence", "zero-flow-init", "full-res-pose"],
+        help="change one part of the trained network at inference (repeatable): Procrustes "
+        "weights = visibility only, the GRU started at zero flow, or the pose solved on the "
+        "upsampled pixels' flow instead of the cells' (not the paper's retrained ablations; "
+        "cheap ones that say what each part is worth to these weights)",
+    )
+    p.add_argument(
+        "--tta",
+        default="none",
+        choices=["none", "mirror"],
+        help="test-time augmentation: 'mirror' runs each frame and its mirror image and "
+        "averages the two poses (twice the cost; flownet/tta.py)",
     )
     p.add_argument(
         "--crossview-drive",

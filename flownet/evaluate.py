@@ -380,11 +380,20 @@ def evaluate_cli(args) -> dict:
 
         refiner = load_refiner(args.refine, model)
     switches = {"no-confidence": {"use_confidence": False},
-                "zero-flow-init": {"init_flow_from_correlation": False}}  # fmt: skip
+                "zero-flow-init": {"init_flow_from_correlation": False},
+                "full-res-pose": {"pose_from_full_res": True}}  # fmt: skip
     for name in args.inference_ablation:
         # The forward pass reads these flags from model.cfg at every call; weights unchanged.
         model.cfg = model.cfg.model_copy(update=switches[name])
         cfg = cfg.model_copy(update={"model": model.cfg})
+    if args.tta == "mirror":
+        from sequences.errors import ConfigError
+
+        from .tta import MirrorAveraged
+
+        if refiner is not None:
+            raise ConfigError("eval: --tta mirror and --refine do not combine")
+        model = MirrorAveraged(model)
     calibration = model.calibration if not args.calibrate_on else None
     runs = eval_runs(args.split, orientation_of(args), args.heading_hypotheses,
                      args.rotation_range_deg, cfg.model.camera_model)  # fmt: skip
@@ -400,7 +409,7 @@ def evaluate_cli(args) -> dict:
             out_dir=args.out, every=args.every, rotation_range_deg=run["rotation_range_deg"],
             heading_hypotheses=run["heading_hypotheses"], name=run["name"],
             heading_select=args.heading_select, heading_refine=args.heading_refine,
-            extra={"inference_ablation": list(args.inference_ablation),
+            extra={"inference_ablation": list(args.inference_ablation), "tta": args.tta,
                    **({"refine": refiner.path, "refine_shares_ground": refiner.shares_ground}
                       if refiner else {})},
             refiner=refiner,

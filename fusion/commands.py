@@ -51,6 +51,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="network checkpoint for --frontend network (default checkpoints/cpu-small.pt)")  # fmt: skip
     p.add_argument("--refine", type=Path, default=None, metavar="CKPT",
                    help="--frontend network: a refinement stage after the checkpoint")  # fmt: skip
+    p.add_argument("--tta", default="none", choices=["none", "mirror"],
+                   help="--frontend network: 'mirror' averages each frame with its mirror image")  # fmt: skip
     p.add_argument("--threads", type=int, default=None, help="torch threads (--frontend network)")
     p.set_defaults(func=cmd_track)
 
@@ -131,9 +133,9 @@ def cmd_track(args) -> int:
 
     if args.frontend == "network":
         return _track_network(args)
-    if args.checkpoint is not None or args.refine is not None:
-        raise ConfigError("--checkpoint and --refine are for --frontend network (the network in "
-                          "the loop)")  # fmt: skip
+    if args.checkpoint is not None or args.refine is not None or args.tta != "none":
+        raise ConfigError("--checkpoint, --refine and --tta are for --frontend network (the "
+                          "network in the loop)")  # fmt: skip
     cfg, m = _load(args)
     args.out.mkdir(parents=True, exist_ok=True)
     tr = replay(m, cfg, latency_frames=args.latency_frames, fixed_lag_s=args.fixed_lag)
@@ -177,7 +179,8 @@ def _track_network(args) -> int:
     ckpt = args.checkpoint or DEFAULT_CHECKPOINT
     cfg, m = _load(args, use_crossview=False)
     r = track_with_network(args.drive, ckpt, config=args.config, threads=args.threads,
-                           measurements=m, progress=True, refine=args.refine)  # fmt: skip
+                           measurements=m, progress=True, refine=args.refine,
+                           tta=args.tta)  # fmt: skip
     args.out.mkdir(parents=True, exist_ok=True)
     write_tum(args.out / "fused_isam2.tum", m.t_s, r.filter_poses, m.datum)
     ok = np.isfinite(r.final_poses).all(axis=1)

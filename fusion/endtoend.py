@@ -16,6 +16,7 @@ import shutil
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 from pydantic import Field
@@ -46,6 +47,9 @@ class DemoConfig(StrictModel):
     checkpoint: str = "checkpoints/cpu-small.pt"
     # A refinement stage run after it (flownet/two_stage.py), or none.
     refine: str | None = None
+    # Test-time augmentation of the network: "mirror" averages each frame with its mirror
+    # image (flownet/tta.py; twice the network's time).
+    tta: Literal["none", "mirror"] = "none"
     batch_size: int = Field(8, gt=0)
     threads: int = Field(2, gt=0)
     tracking_loop: bool = True
@@ -234,10 +238,11 @@ def run_demo(out: Path, cfg: DemoConfig, cache: Path, progress: bool = True, log
 
     t = time.perf_counter()
     key = _file_sha(ckpt)[:12] + (f"-{_file_sha(fine)[:12]}" if fine else "")
+    key += "-mirror" if cfg.tta == "mirror" else ""
     cv_cache = side / f"crossview-{key}.csv"
     if not cv_cache.is_file():
         res = localize(drive, ckpt, cv_cache, sidecar_dir=side, batch_size=cfg.batch_size,
-                       threads=cfg.threads, progress=progress, refine=fine)  # fmt: skip
+                       threads=cfg.threads, progress=progress, refine=fine, tta=cfg.tta)  # fmt: skip
         declined = res.declined
         with atomic_write(cv_cache.with_suffix(".declined.json")) as f:
             json.dump({"declined": declined, "prior": res.prior_description,
@@ -268,7 +273,8 @@ def run_demo(out: Path, cfg: DemoConfig, cache: Path, progress: bool = True, log
     if cfg.tracking_loop:
         t = time.perf_counter()
         lr = track_with_network(drive, ckpt, sidecar_dir=run_side, config=cfg.fusion,
-                                threads=cfg.threads, progress=progress, refine=fine)  # fmt: skip
+                                threads=cfg.threads, progress=progress, refine=fine,
+                                tta=cfg.tta)  # fmt: skip
         timings["tracking_loop_s"] = time.perf_counter() - t
         lm = build_metrics(m.name, m.truth, {"tracking_loop": (lr.filter_poses, lr.filter_cov_xy)},
                            lr.step_ms, float("nan"), m.datum)  # fmt: skip
@@ -375,6 +381,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--checkpoint", type=Path, default=DEFAULT_CHECKPOINT)
     p.add_argument("--refine", type=Path, default=None, metavar="CKPT",
                    help="a refinement stage run on a patch re-cut at each first estimate")  # fmt: skip
+    p.add_argument("--tta", default="none", choices=["none", "mirror"],
+                   help="'mirror': each frame and its mirror image averaged (twice the time)")  # fmt: skip
     p.add_argument(
         "--sidecars",
         type=Path,
@@ -417,7 +425,8 @@ def cmd_localize(args) -> int:
     side = args.sidecars or args.drive
     out = args.out or Path(side) / "crossview.csv"
     res = localize(args.drive, args.checkpoint, out, sidecar_dir=args.sidecars,
-                   batch_size=args.batch_size, threads=args.threads, refine=args.refine)  # fmt: skip
+                   batch_size=args.batch_size, threads=args.threads, refine=args.refine,
+                   tta=args.tta)  # fmt: skip
     print(f"prior          {res.prior_description}")
     print(f"localized      {res.rows_written} of {res.frames} frames in {res.seconds:.1f} s "
           f"({res.frames / max(res.seconds, 1e-9):.1f} frames/s) -> {out}")  # fmt: skip

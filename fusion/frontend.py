@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sequences.errors import InputError
+from sequences.errors import ConfigError, InputError
 from sequences.frames import (
     Datum,
     camera_to_vehicle,
@@ -167,12 +167,17 @@ class NetworkFrontEnd:
     """A loaded checkpoint with everything needed to turn a frame and a prior into a result."""
 
     def __init__(self, checkpoint: Path, drive: KittiDrive, threads: int | None = None,
-                 refine: Path | None = None):  # fmt: skip
+                 refine: Path | None = None, tta: str = "none"):  # fmt: skip
         """``refine``: a refinement checkpoint (flownet/two_stage.py) run on a patch re-cut at
-        each first-stage estimate."""
+        each first-stage estimate. ``tta="mirror"``: each frame and its mirror image averaged
+        (flownet/tta.py; the checkpoint's single-pass calibration is kept)."""
         from flownet.inference import load_model
 
         # The cheap checks first, so bad input is reported before the model is loaded.
+        if tta not in ("none", "mirror"):
+            raise ConfigError(f"unknown test-time augmentation {tta!r} (none, mirror)")
+        if tta == "mirror" and refine is not None:
+            raise ConfigError("test-time mirroring and a refinement stage do not combine")
         for path in (checkpoint, refine):
             if path is not None and not Path(path).is_file():
                 raise InputError(path, "checkpoint does not exist")
@@ -196,6 +201,10 @@ class NetworkFrontEnd:
             self.fine_px = int(self.refiner.model.cfg.sat_size_px)
             self.fine_m_per_px = float(self.refiner.model.cfg.m_per_px)
             self.fine_source = satellite_source(drive, self.fine_m_per_px)
+        if tta == "mirror":
+            from flownet.tta import MirrorAveraged
+
+            self.model = MirrorAveraged(self.model)
 
     def recut(self, f: FrameInput, T_prior_centre: np.ndarray) -> np.ndarray:
         """The refinement's patch of frame ``f`` centred on a pose in its prior's frame (black
@@ -276,15 +285,17 @@ def localize(
     progress: bool = True,
     max_frames: int | None = None,
     refine: Path | None = None,
+    tta: str = "none",
 ) -> LocalizeResult:
     """Run the network over every frame of a drive; write crossview.csv (atomically).
-    ``refine``: a refinement checkpoint for a second, finer stage (flownet/two_stage.py)."""
+    ``refine``: a refinement checkpoint for a second, finer stage (flownet/two_stage.py);
+    ``tta``: ``"mirror"`` averages each frame with its mirror image (flownet/tta.py)."""
     from tqdm import tqdm
 
     from sequences.sidecars import crossview_rows_from_enu, write_crossview_csv
 
     drive = open_drive(drive_path)
-    fe = NetworkFrontEnd(checkpoint, drive, threads=threads, refine=refine)
+    fe = NetworkFrontEnd(checkpoint, drive, threads=threads, refine=refine, tta=tta)
     datum = _drive_datum(drive, sidecar_dir)
     priors, how = gps_heading_prior(drive.path, sidecar_dir, datum)
     n = drive.n_frames if max_frames is None else min(drive.n_frames, int(max_frames))
@@ -373,6 +384,7 @@ def track_with_network(
     max_prior_yaw_sigma_deg: float = 5.0,
     measurements=None,
     refine: Path | None = None,
+    tta: str = "none",
 ) -> NetworkTrackResult:
     """The tracking loop: iSAM2's prediction of each new frame (the previous estimate carried
     forward by odometry, with the GPS so far) sets the centre and heading of the patch given
@@ -384,7 +396,8 @@ def track_with_network(
     this waits for GPS and odometry to fix the heading.
 
     ``measurements`` (``fusion.inputs.load_measurements`` without cross-view rows) replaces
-    the GPS and odometry read from ``sidecar_dir``; ``refine`` as for :func:`localize`.
+    the GPS and odometry read from ``sidecar_dir``; ``refine`` and ``tta`` as for
+    :func:`localize`.
     """
     from tqdm import tqdm
 
@@ -397,7 +410,7 @@ def track_with_network(
     m = measurements
     if m is None:
         m = load_measurements(drive_path, cfg, sidecar_dir=sidecar_dir, use_crossview=False)
-    fe = NetworkFrontEnd(checkpoint, drive, threads=threads, refine=refine)
+    fe = NetworkFrontEnd(checkpoint, drive, threads=threads, refine=refine, tta=tta)
     datum = m.datum
     tr = Tracker(cfg)
     n = m.n_frames

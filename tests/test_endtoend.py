@@ -100,6 +100,21 @@ def test_localize_with_a_refinement_stage(tiny_setup, tmp_path):
                  str(side), "--out", str(out), "--refine", str(tmp_path / "none.pt")]) == 2  # fmt: skip
 
 
+def test_localize_with_test_time_mirroring(tiny_setup, tmp_path):
+    """``--tta mirror``: the same frames, each the midpoint of its two passes; with a
+    refinement stage it is refused in one line before the model loads."""
+    drive, side, ckpt, _ = tiny_setup
+    out = tmp_path / "cv.csv"
+    assert main(["localize", "--drive", str(drive), "--checkpoint", str(ckpt), "--sidecars",
+                 str(side), "--out", str(out), "--tta", "mirror"]) == 0  # fmt: skip
+    plain = localize(drive, ckpt, tmp_path / "plain.csv", sidecar_dir=side, progress=False)
+    rows, rows_plain = read_crossview_csv(out), read_crossview_csv(tmp_path / "plain.csv")
+    assert len(rows) == plain.rows_written > 0
+    assert not np.allclose(rows.lat_deg, rows_plain.lat_deg, rtol=0, atol=1e-9)
+    assert main(["localize", "--drive", str(drive), "--checkpoint", str(ckpt), "--sidecars",
+                 str(side), "--out", str(out), "--tta", "mirror", "--refine", str(ckpt)]) == 2  # fmt: skip
+
+
 def test_localize_declines_patches_off_the_map(tiny_setup, tmp_path):
     drive, _, ckpt, datum = tiny_setup
     d = open_drive(drive)

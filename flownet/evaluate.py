@@ -387,12 +387,9 @@ def evaluate_cli(args) -> dict:
         model.cfg = model.cfg.model_copy(update=switches[name])
         cfg = cfg.model_copy(update={"model": model.cfg})
     if args.tta == "mirror":
-        from sequences.errors import ConfigError
+        from .tta import MirrorAveraged, check_tta
 
-        from .tta import MirrorAveraged
-
-        if refiner is not None:
-            raise ConfigError("eval: --tta mirror and --refine do not combine")
+        check_tta(args.tta, refining=refiner is not None)
         model = MirrorAveraged(model)
     calibration = model.calibration if not args.calibrate_on else None
     runs = eval_runs(args.split, orientation_of(args), args.heading_hypotheses,

@@ -20,10 +20,22 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from sequences.errors import ConfigError
+
 from .augment import mirror_views
 
 # (forward, left, yaw) of the mirrored scene -> the original's: left and yaw change sign.
 _UNMIRROR = (1.0, -1.0, -1.0)
+
+
+def check_tta(tta: str, refining: bool) -> None:
+    """One line for a test-time augmentation that cannot run: an unknown name, or mirroring
+    with a refinement stage (whose patches are re-cut around the first pass's answer alone)."""
+    if tta not in ("none", "mirror"):
+        raise ConfigError(f"unknown test-time augmentation {tta!r} (none, mirror)")
+    if tta == "mirror" and refining:
+        raise ConfigError("test-time mirroring (--tta mirror) and a refinement stage (--refine) "
+                          "do not combine")  # fmt: skip
 
 
 def unmirror_pose(pose: torch.Tensor) -> torch.Tensor:

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sequences.errors import ConfigError, InputError
+from sequences.errors import InputError
 from sequences.frames import (
     Datum,
     camera_to_vehicle,
@@ -172,12 +172,10 @@ class NetworkFrontEnd:
         each first-stage estimate. ``tta="mirror"``: each frame and its mirror image averaged
         (flownet/tta.py; the checkpoint's single-pass calibration is kept)."""
         from flownet.inference import load_model
+        from flownet.tta import check_tta
 
         # The cheap checks first, so bad input is reported before the model is loaded.
-        if tta not in ("none", "mirror"):
-            raise ConfigError(f"unknown test-time augmentation {tta!r} (none, mirror)")
-        if tta == "mirror" and refine is not None:
-            raise ConfigError("test-time mirroring and a refinement stage do not combine")
+        check_tta(tta, refining=refine is not None)
         for path in (checkpoint, refine):
             if path is not None and not Path(path).is_file():
                 raise InputError(path, "checkpoint does not exist")

@@ -3,6 +3,10 @@
 A checkpoint is a plain dict of tensors and JSON-like values:
 ``{"format": "satfuse-flownet", "version", "config" (the preset as a dict), "config_hash",
 "model" (state_dict), "optimizer" (state_dict or None), "step", "epoch", "calibration"}``.
+Every tensor is stored on the CPU and loaded with ``map_location="cpu"``, so a checkpoint
+written on a GPU opens on a machine without one; :func:`load_model` then puts the network
+on the device asked for. Weights keep their plain names (no DistributedDataParallel
+``module.`` prefix): a run trained on several GPUs resumes on one and the reverse.
 """
 
 from __future__ import annotations
@@ -17,11 +21,41 @@ import torch
 from sequences.io import atomic_write_bytes
 
 from .config import MODEL_VERSION, FlownetConfig, config_hash, model_config_hash
+from .device import CPU, OnDevice, move, resolve
 from .errors import CheckpointError
 from .model import DenseFlowNet
 from .noise_model import Calibration
 
 FORMAT = "satfuse-flownet"
+_DDP_PREFIX = "module."
+
+#: The weights shipped in the repository's checkpoints/ folder, by ground camera model: what
+#: commands run when no ``--checkpoint`` is given (checkpoints/README.md says how each was
+#: trained; both saw synthetic towns only).
+SHIPPED_DIR = Path(__file__).resolve().parents[1] / "checkpoints"
+SHIPPED = {"pinhole": "cpu-small.pt", "panorama": "cpu-small-pano.pt"}
+
+
+def shipped_checkpoint(camera_model: str = "pinhole") -> Path:
+    """The shipped weights for ``camera_model`` (pinhole | panorama), or a CheckpointError."""
+    if camera_model not in SHIPPED:
+        raise CheckpointError(f"no shipped weights for camera model '{camera_model}'")
+    path = SHIPPED_DIR / SHIPPED[camera_model]
+    if not path.is_file():
+        raise CheckpointError(f"{path}: shipped weights missing (a checkout without checkpoints/?)")
+    return path
+
+
+def plain_state_dict(model) -> dict:
+    """The weights on the CPU under their plain names (a DDP wrapper's ``module.`` removed)."""
+    return strip_ddp_prefix({k: v.detach().cpu() for k, v in model.state_dict().items()})
+
+
+def strip_ddp_prefix(weights: dict) -> dict:
+    """``module.x`` -> ``x`` where every key has the prefix (weights saved from a DDP wrapper)."""
+    if weights and all(k.startswith(_DDP_PREFIX) for k in weights):
+        return {k[len(_DDP_PREFIX) :]: v for k, v in weights.items()}
+    return weights
 
 
 def save_checkpoint(path, cfg: FlownetConfig, model, optimizer=None, step=0, epoch=0.0, extra=None):
@@ -31,8 +65,8 @@ def save_checkpoint(path, cfg: FlownetConfig, model, optimizer=None, step=0, epo
         "config": cfg.model_dump(mode="json"),
         "config_hash": config_hash(cfg),
         "model_hash": model_config_hash(cfg.model),
-        "model": {k: v.detach().cpu() for k, v in model.state_dict().items()},
-        "optimizer": optimizer.state_dict() if optimizer is not None else None,
+        "model": plain_state_dict(model),
+        "optimizer": move(optimizer.state_dict(), CPU) if optimizer is not None else None,
         "step": int(step),
         "epoch": float(epoch),
     }
@@ -94,7 +128,7 @@ def build_model_from_checkpoint(path, pretrained_path: str | None = None):
     cfg: FlownetConfig = state["cfg"]
     model = DenseFlowNet(cfg.model)
     try:
-        model.load_state_dict(state["model"])
+        model.load_state_dict(strip_ddp_prefix(state["model"]))
     except RuntimeError as exc:
         first = str(exc).splitlines()[0]
         raise CheckpointError(f"{path}: weights do not fit the model ({first[:160]})") from None
@@ -102,16 +136,21 @@ def build_model_from_checkpoint(path, pretrained_path: str | None = None):
     return model, cfg, state
 
 
-def load_model(checkpoint, threads: int | None = None):
-    """Model in eval mode with ``model.cfg`` (ModelConfig), ``model.calibration`` and
-    ``model.flownet_config`` (the whole preset) attached."""
+def load_model(
+    checkpoint, threads: int | None = None, device="auto", precision: str = "fp32"
+) -> OnDevice:
+    """The network in eval mode on ``device`` (auto | cpu | cuda[:N], flownet/device.py) run
+    in ``precision`` (fp32 | bf16 | fp16), with ``cfg`` (ModelConfig), ``calibration`` and
+    ``flownet_config`` (the whole preset). It takes inputs on any device and returns its
+    outputs on the CPU (:class:`flownet.device.OnDevice`)."""
     if threads:
         torch.set_num_threads(threads)
+    target = resolve(device, precision)  # a missing GPU is one line before the file is read
     model, cfg, state = build_model_from_checkpoint(checkpoint)
     # The noise model's calibration fitted on val (None: the raw, uncalibrated covariance).
     model.calibration = Calibration.from_dict(state.get("calibration"))
     model.flownet_config = cfg
-    return model
+    return OnDevice(model, target, precision)
 
 
 def export_checkpoint(src, dst, calibration: dict | None = None) -> int:

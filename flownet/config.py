@@ -78,6 +78,56 @@ class ModelConfig(StrictModel):
     # pixels, which it is not: the first checkpoints were trained so (the default keeps their
     # hash and their meaning), and their encoders had to learn a 3.5 px shift of both views.
     feature_centre_px: float = Field(default=LEGACY_FEATURE_CENTRE_PX, ge=0.0, lt=ENCODER_STRIDE)
+    # Blocks. The defaults are the light network the shipped cpu-small weights were trained
+    # as; kitti.yaml picks those of the authors' code (docs/flownet.md, "The paper's
+    # configuration against the official network"). refine_block styles the refine and the
+    # context blocks alike (flownet/refine.py), with refine_res_blocks residual blocks each.
+    refine_block: Literal["light", "raft"] = "light"
+    encoder_tail_blocks: int = Field(default=1, ge=1)  # BasicBlocks 128 -> feature_dim
+    gru: Literal["conv3x3", "sep1x5"] = "conv3x3"  # one 3x3 ConvGRU, or RAFT's 1x5 + 5x1
+    # Motion encoder widths, correlation path (1x1, 3x3) and flow path (7x7, 3x3); None:
+    # (max(2 motion_dim, 32), motion_dim) and (motion_dim // 2, motion_dim // 4).
+    motion_corr_dims: tuple[int, int] | None = None
+    motion_flow_dims: tuple[int, int] | None = None
+    flow_head_dim: int | None = Field(default=None, gt=0)  # hidden channels; None: hidden_dim
+    conf_head_dims: tuple[int, ...] | None = None  # hidden widths; None: (hidden_dim // 2,)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _dims_lists(cls, data):
+        # YAML gives lists; strict mode wants tuples.
+        if isinstance(data, dict):
+            data = {
+                k: tuple(v) if k.endswith("_dims") and isinstance(v, list) else v
+                for k, v in data.items()
+            }
+        return data
+
+    @model_validator(mode="after")
+    def _dims_positive(self):
+        for name in ("motion_corr_dims", "motion_flow_dims", "conf_head_dims"):
+            dims = getattr(self, name)
+            if dims is not None and (not dims or min(dims) <= 0):
+                raise ValueError(f"{name} must be positive channel counts, got {list(dims)}")
+        return self
+
+    @property
+    def motion_corr_widths(self) -> tuple[int, int]:
+        m = self.motion_dim
+        return self.motion_corr_dims or (max(2 * m, 32), m)
+
+    @property
+    def motion_flow_widths(self) -> tuple[int, int]:
+        m = self.motion_dim
+        return self.motion_flow_dims or (m // 2, m // 4)
+
+    @property
+    def flow_head_width(self) -> int:
+        return self.flow_head_dim or self.hidden_dim
+
+    @property
+    def conf_head_widths(self) -> tuple[int, ...]:
+        return self.conf_head_dims or (self.hidden_dim // 2,)
 
     @property
     def grid_cells(self) -> int:
@@ -139,7 +189,14 @@ class TrainConfig(StrictModel):
     # included): a refinement stage that reuses the first stage's ground features at inference.
     freeze_ground_encoder: bool = False
     seed: int = 0
+    # Data loading (LOADER_FIELDS: not hashed, they change how fast the batches come, never
+    # which): worker processes preparing batches, pinned host memory for asynchronous copies
+    # to a GPU (ignored on the CPU), workers kept alive between passes over the data, and
+    # batches each worker keeps ready (``satfuse train --workers`` etc. override them).
     num_workers: int = Field(default=0, ge=0)
+    pin_memory: bool = True
+    persistent_workers: bool = True
+    prefetch_factor: int = Field(default=2, ge=1)
     checkpoint_every_steps: int = Field(default=200, gt=0)
     val_every_epochs: int = Field(default=1, gt=0)
     val_samples: int = Field(default=128, gt=0)
@@ -213,10 +270,17 @@ def model_config_hash(cfg: ModelConfig) -> str:
     return _hash(d)
 
 
+#: TrainConfig fields of the data loader: a run resumes with other values of them.
+LOADER_FIELDS = ("num_workers", "pin_memory", "persistent_workers", "prefetch_factor")
+
+
 def config_hash(cfg: FlownetConfig) -> str:
-    """Hash of the whole preset (model + training): resume refuses a different one."""
+    """Hash of the whole preset (model + training, not the data loader's settings): resume
+    refuses a different one."""
     d = cfg.model_dump(mode="json", exclude_defaults=True)
     d.get("model", {}).pop("pretrained_resnet_path", None)
+    for key in LOADER_FIELDS:
+        d.get("train", {}).pop(key, None)
     return _hash(d)
 
 

@@ -5,6 +5,10 @@ a gradient the size of the whole volume for every sample point. Here the lookup 
 the ``(2r+2)^2`` integer neighbours of each query once and blends them bilinearly with
 weights computed from the (detached) coordinates: the same values as RAFT's bilinear
 sampler with zero padding and ``align_corners=True``, at a fraction of the backward cost.
+
+The volume, its pyramid, the lookup and the soft-argmax run in float32 whatever autocast is
+around them (``--precision bf16|fp16``): a bfloat16 dot product of 256 channels keeps about
+three significant digits, and the soft-argmax of a 64 x 64 grid would lose a quarter cell.
 """
 
 from __future__ import annotations
@@ -14,12 +18,16 @@ import math
 import torch
 import torch.nn.functional as F
 
+from .device import full_precision
+
 
 def all_pairs_correlation(f1: torch.Tensor, f2: torch.Tensor) -> torch.Tensor:
     """``(B, C, H, W) x (B, C, H2, W2) -> (B*H*W, 1, H2, W2)`` dot products / sqrt(C)."""
     B, C, H, W = f1.shape
     H2, W2 = f2.shape[-2:]
-    corr = torch.bmm(f1.flatten(2).transpose(1, 2), f2.flatten(2)) / math.sqrt(C)
+    with full_precision(f1.device.type):
+        f1, f2 = f1.float(), f2.float()
+        corr = torch.bmm(f1.flatten(2).transpose(1, 2), f2.flatten(2)) / math.sqrt(C)
     return corr.reshape(B * H * W, 1, H2, W2)
 
 
@@ -62,18 +70,31 @@ class CorrPyramid:
         self.shape = f1.shape
         corr = all_pairs_correlation(f1, f2)
         self.pyramid = [corr]
-        for _ in range(levels - 1):
-            corr = F.avg_pool2d(corr, 2, stride=2)
-            self.pyramid.append(corr)
+        with full_precision(corr.device.type):
+            for _ in range(levels - 1):
+                corr = F.avg_pool2d(corr, 2, stride=2)
+                self.pyramid.append(corr)
 
     def __call__(self, coords: torch.Tensor) -> torch.Tensor:
         B, _, H, W = coords.shape
-        x = coords[:, 0].reshape(-1)
-        y = coords[:, 1].reshape(-1)
-        out = []
-        for lvl, volume in enumerate(self.pyramid):
-            # Level l averages 2^l x 2^l cells: cell centre c maps to (c + 0.5) / 2^l - 0.5.
-            s = 2.0**lvl
-            out.append(window_lookup(volume, (x + 0.5) / s - 0.5, (y + 0.5) / s - 0.5, self.radius))
-        feats = torch.cat(out, dim=1)  # (B*H*W, L*(2r+1)^2)
+        with full_precision(coords.device.type):
+            x = coords[:, 0].reshape(-1).float()
+            y = coords[:, 1].reshape(-1).float()
+            out = []
+            for lvl, volume in enumerate(self.pyramid):
+                # Level l averages 2^l x 2^l cells: cell centre c maps to (c + 0.5) / 2^l - 0.5.
+                s = 2.0**lvl
+                out.append(
+                    window_lookup(volume, (x + 0.5) / s - 0.5, (y + 0.5) / s - 0.5, self.radius)
+                )
+            feats = torch.cat(out, dim=1)  # (B*H*W, L*(2r+1)^2)
         return feats.view(B, H, W, -1).permute(0, 3, 1, 2).contiguous()
+
+    def soft_argmax(self, cells: torch.Tensor) -> torch.Tensor:
+        """``(B, 2, H, W)``: each query's expected position under the softmax of its level-0
+        correlation; ``cells (H2*W2, 2)`` the (x, y) of the volume's cells."""
+        B, _, H, W = self.shape
+        volume = self.pyramid[0]
+        with full_precision(volume.device.type):
+            prob = torch.softmax(volume.view(B, H * W, -1), dim=-1)
+            return (prob @ cells.float()).transpose(1, 2).reshape(B, 2, H, W)

@@ -1,5 +1,8 @@
 """Image encoders: torchvision ResNet18 cut after layer2 plus a stride-1 stage (1/8 resolution).
 
+The stage is ``tail_blocks`` BasicBlocks 128 -> ``out_dim`` (the authors' code: two, their
+``layer3`` at stride 1; the light default: one).
+
 Weights are never downloaded: ``weights=None``; a user with a local ImageNet ResNet18
 ``state_dict`` file passes its path (only the layers kept here are loaded).
 """
@@ -22,12 +25,13 @@ LAYER2_CHANNELS = 128
 
 
 class ResNetEncoder(nn.Module):
-    """ResNet18 conv1..layer2 (stride 8, 128 channels) then a stride-1 BasicBlock to ``out_dim``.
+    """ResNet18 conv1..layer2 (stride 8, 128 channels) then ``tail_blocks`` stride-1
+    BasicBlocks to ``out_dim``.
 
     Input ``(B, 3, H, W)`` in [0, 1]; output ``(B, out_dim, H/8, W/8)``.
     """
 
-    def __init__(self, out_dim: int, pretrained_path: str | None = None):
+    def __init__(self, out_dim: int, pretrained_path: str | None = None, tail_blocks: int = 1):
         super().__init__()
         trunk = resnet18(weights=None)
         if pretrained_path is not None:
@@ -38,7 +42,15 @@ class ResNetEncoder(nn.Module):
         down = nn.Sequential(
             nn.Conv2d(LAYER2_CHANNELS, out_dim, 1, bias=False), nn.BatchNorm2d(out_dim)
         )
-        self.stage = BasicBlock(LAYER2_CHANNELS, out_dim, stride=1, downsample=down)
+        first = BasicBlock(LAYER2_CHANNELS, out_dim, stride=1, downsample=down)
+        # One block keeps its old parameter names (stage.conv1...), so old checkpoints load.
+        self.stage = (
+            first
+            if tail_blocks == 1
+            else nn.Sequential(
+                first, *[BasicBlock(out_dim, out_dim) for _ in range(tail_blocks - 1)]
+            )
+        )
         self.register_buffer("mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
         self.register_buffer("std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
 

@@ -49,6 +49,8 @@ def evaluate_checkpoint(
     inference_ablation: tuple[str, ...] = (),
     tta: str = "none",
     crossview_drive=None,
+    device="auto",
+    precision: str = "fp32",
 ) -> dict:
     """Every run of :func:`flownet.evaluate.eval_runs` (``splits`` comma-separated,
     ``orientation`` aligned | unknown | both) for the network in ``checkpoint``.
@@ -56,9 +58,12 @@ def evaluate_checkpoint(
     ``options`` applies to every run (its heading fields are set per run); with no
     ``options.calibrate_on`` the checkpoint's embedded calibration is used. Returns the first
     run's result with ``runs`` (every run's, by name), ``paper_table`` (text) and, with
-    ``crossview_drive``, ``crossview_csv`` (the estimates written into that drive)."""
+    ``crossview_drive``, ``crossview_csv`` (the estimates written into that drive).
+    ``device`` (auto | cpu | cuda[:N]) and ``precision`` (fp32 | bf16 | fp16): where and how
+    the network runs (flownet/device.py)."""
     options = options or EvalOptions()
-    model = load_model(checkpoint)
+    model = load_model(checkpoint, device=device, precision=precision)
+    device_used = model.device
     cfg = model.flownet_config
     refiner = load_refiner(refine, model) if refine else None
     for name in inference_ablation:
@@ -78,6 +83,8 @@ def evaluate_checkpoint(
     extra = {
         "inference_ablation": list(inference_ablation),
         "tta": tta,
+        "device": str(device_used),
+        "precision": precision,
         **(
             {"refine": refiner.path, "refine_shares_ground": refiner.shares_ground}
             if refiner

@@ -10,7 +10,14 @@ camera's offset ``T_prior_cam`` (forward m, left m, yaw rad ccw) in the patch.
 Config switches beyond the paper (all default to the paper's behaviour): ``upsample_every_iter``
 and ``pose_from_full_res`` (cost: upsample / solve on pixels only at the last step, or on the
 1/8 cells) and ``init_flow_from_correlation`` (start at the soft-argmax of the level-0
-correlation instead of zero flow).
+correlation instead of zero flow). The blocks' styles and widths are options too
+(``refine_block``, ``gru``, ``encoder_tail_blocks``, ``motion_*_dims``, ``*_head_dim(s)``):
+the light defaults, or the authors' code (configs/flownet/kitti.yaml).
+
+At inference (the model in eval mode with no gradient recorded) only the last iteration's
+outputs are made: the earlier iterations run the recurrence (lookup, motion encoder, GRU,
+flow head) and skip the confidence and mask heads, the upsampling and the pose solve, which
+only the training loss reads. ``forward(..., every_iteration=True)`` makes them all.
 """
 
 from __future__ import annotations
@@ -33,13 +40,17 @@ from .update import UpdateBlock, convex_upsample
 class DenseFlowNet(nn.Module):
     """``forward(ground, K, camera_height_m, satellite)`` -> dict of named predictions:
 
-    - ``flows``: list (one per iteration) of flows in satellite pixels, BEV -> satellite
-      (channel 0 = column, 1 = row): ``(B, 2, S, S)`` where upsampled, else ``(B, 2, S/8, S/8)``
-      on the cells (see ``upsample_every_iter``; the last one is always ``S x S``);
+    - ``flows``: list (one per iteration made, see below) of flows in satellite pixels, BEV ->
+      satellite (channel 0 = column, 1 = row): ``(B, 2, S, S)`` where upsampled, else
+      ``(B, 2, S/8, S/8)`` on the cells (see ``upsample_every_iter``; the last one is always
+      ``S x S``);
     - ``confidences``: list of ``(B, 1, *, *)`` in [0, 1], same sizes as the flows;
     - ``mask``: ``(B, 1, S, S)`` BEV pixels seen by the camera; ``mask_cells`` at 1/8;
-    - ``poses``: ``(B, I, 3)`` float64 ``T_prior_cam`` per iteration; ``pose``: the last;
+    - ``poses``: ``(B, I, 3)`` float64 ``T_prior_cam`` per iteration made; ``pose``: the last;
     - ``pose_valid``: ``(B, I)`` bool (False where the Procrustes weights were degenerate);
+
+    The lists hold every iteration (I = ``iters``) in training, whenever gradients are
+    recorded, or with ``every_iteration=True``; else (inference) only the last (I = 1).
     - ``cov_raw``: ``(B, 3, 3)`` float64 uncalibrated covariance of the last pose.
     """
 
@@ -47,8 +58,9 @@ class DenseFlowNet(nn.Module):
         super().__init__()
         self.cfg = cfg
         C = cfg.feature_dim
-        self.ground_encoder = ResNetEncoder(C, cfg.pretrained_resnet_path)
-        self.sat_encoder = ResNetEncoder(C, cfg.pretrained_resnet_path)
+        tail = cfg.encoder_tail_blocks
+        self.ground_encoder = ResNetEncoder(C, cfg.pretrained_resnet_path, tail)
+        self.sat_encoder = ResNetEncoder(C, cfg.pretrained_resnet_path, tail)
         cam = cfg.camera_model
         self.projector = GroundToBEV(
             cfg.grid_cells,
@@ -59,10 +71,20 @@ class DenseFlowNet(nn.Module):
             cfg.feature_centre_px,
         )
         self.full_projector = GroundToBEV(cfg.sat_size_px, cfg.m_per_px, cfg.min_depth_m, cam)
-        self.refine = RefineBlock(C, C, cfg.refine_res_blocks) if cfg.use_refine_block else None
-        self.context = RefineBlock(C, cfg.hidden_dim + cfg.context_dim, cfg.refine_res_blocks)
+        res, style = cfg.refine_res_blocks, cfg.refine_block
+        self.refine = RefineBlock(C, C, res, style) if cfg.use_refine_block else None
+        self.context = RefineBlock(C, cfg.hidden_dim + cfg.context_dim, res, style)
         self.update = UpdateBlock(
-            cfg.corr_channels, cfg.hidden_dim, cfg.context_dim, cfg.motion_dim, ENCODER_STRIDE
+            cfg.corr_channels,
+            cfg.hidden_dim,
+            cfg.context_dim,
+            cfg.motion_dim,
+            ENCODER_STRIDE,
+            motion_corr_dims=cfg.motion_corr_widths,
+            motion_flow_dims=cfg.motion_flow_widths,
+            gru=cfg.gru,
+            flow_head_dim=cfg.flow_head_width,
+            conf_head_dims=cfg.conf_head_widths,
         )
         n = cfg.grid_cells
         idx = torch.arange(n, dtype=torch.float32)
@@ -126,12 +148,16 @@ class DenseFlowNet(nn.Module):
         satellite,
         iters: int | None = None,
         ground_features: torch.Tensor | None = None,
+        every_iteration: bool | None = None,
     ) -> dict:
         """``ground_features``: this model's ``encode_ground(ground)`` computed before (a
-        refinement stage reusing the first stage's), else computed here."""
+        refinement stage reusing the first stage's), else computed here. ``every_iteration``:
+        make every iteration's outputs (None: in training or where gradients are recorded)."""
         cfg = self.cfg
         self.check_inputs(ground, K, camera_height_m, satellite)
         iters = cfg.iters if iters is None else iters
+        if every_iteration is None:
+            every_iteration = self.training or torch.is_grad_enabled()
         B = ground.shape[0]
         image_wh = (cfg.ground_width_px, cfg.ground_height_px)
         K = K.to(ground.dtype)
@@ -160,26 +186,28 @@ class DenseFlowNet(nn.Module):
         net, inp = self.context(bev).split((cfg.hidden_dim, cfg.context_dim), dim=1)
         net, inp = torch.tanh(net), torch.relu(inp)
 
+        ctx = self.update.prepare(inp)
         corr_fn = CorrPyramid(f1, f2, cfg.corr_levels, cfg.corr_radius)
         coords0 = self.coords0.expand(B, -1, -1, -1)
         coords1 = coords0.clone()
         if cfg.init_flow_from_correlation:
-            n = cfg.grid_cells
-            prob = torch.softmax(corr_fn.pyramid[0].view(B, n * n, n * n), dim=-1)
             cells = self.coords0[0].flatten(1).t()  # (n*n, 2) as (u, v)
-            coords1 = (prob @ cells).transpose(1, 2).reshape(B, 2, n, n).detach()
+            coords1 = corr_fn.soft_argmax(cells).detach()
         stride = ENCODER_STRIDE
         flows, confs, poses, valids = [], [], [], []
         result = None
         for it in range(iters):
             last = it == iters - 1
-            upsample = last or cfg.upsample_every_iter
+            made = last or every_iteration
+            upsample = last or (made and cfg.upsample_every_iter)
             coords1 = coords1.detach()  # RAFT: each step learns its own increment
             corr = corr_fn(coords1)
             net, delta, conf_logit, up_mask = self.update(
-                net, inp, corr, coords1 - coords0, with_mask=upsample
+                net, ctx, corr, coords1 - coords0, with_mask=upsample, with_confidence=made
             )
             coords1 = coords1 + delta
+            if not made:
+                continue
             flow_cells = stride * (coords1 - coords0)  # in satellite pixels
             conf_cells = torch.sigmoid(conf_logit)
             if upsample:

@@ -132,7 +132,9 @@ def weighted_procrustes_2d(
             A[:, :2, 2] = (wn[..., None] * Jyaw).sum(1)
             A[:, 2, :2] = A[:, :2, 2]
             A[:, 2, 2] = (wn * (Jyaw**2).sum(-1)).sum(1)
-            A = torch.where(valid[:, None, None], A, torch.eye(3, dtype=A.dtype).expand_as(A))
+            A = torch.where(
+                valid[:, None, None], A, torch.eye(3, dtype=A.dtype, device=A.device).expand_as(A)
+            )
             cov_raw = sigma2[:, None, None] * torch.linalg.inv(A)
             n_eff = 1.0 / (wn**2).sum(1).clamp(min=1e-300)
     return ProcrustesResult(

@@ -42,7 +42,12 @@ class Refiner:
 def load_refiner(checkpoint, coarse_model) -> Refiner:
     """Load a refinement checkpoint for ``coarse_model`` (a :func:`flownet.inference.load_model`
     result); one line if the two cannot work together (other ground image or feature size)."""
-    fine = load_model(checkpoint)
+    # on the first stage's device and in its precision: it reads that stage's ground features
+    fine = load_model(
+        checkpoint,
+        device=getattr(coarse_model, "device", "cpu"),
+        precision=getattr(coarse_model, "precision", "fp32"),
+    )
     a, b = coarse_model.cfg, fine.cfg
     for key in ("ground_width_px", "ground_height_px", "camera_model"):
         if getattr(a, key) != getattr(b, key):

@@ -190,8 +190,12 @@ def run_ekf(
         if i in cv_by_frame:
             k = cv_by_frame[i]
             z = m.cv_pose[k].reshape(3, 1)
-            # The graph's per-axis inflation, in the vehicle frame of the row.
-            R = inflate_vehicle_axes(m.cv_cov[k], float(z[2, 0]), infl)
+            # The graph's per-axis inflation, in the vehicle frame of the row; with a
+            # cross-view offset (crossview.bias) its stationary spread too: the filter has no
+            # state for it, so it counts as noise of each row.
+            R = ff.crossview_total_cov(
+                z[:, 0], inflate_vehicle_axes(m.cv_cov[k], float(z[2, 0]), infl)
+            )
             Hm = np.zeros((3, 5))
             Hm[:, :3] = np.eye(3)
             r = _residual(z, kf.x[:3])

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import importlib
 import importlib.metadata
+import inspect
 import json
 import os
 import platform
@@ -32,6 +33,9 @@ SECTIONS: tuple[tuple[str, str, str], ...] = (
     ("localize", "fusion.bench", "bench_localize"),
     ("fusion", "fusion.bench", "bench_fusion"),
     ("rendering", "fusion.bench", "bench_rendering"),
+    ("loader", "fusion.bench", "bench_loader"),
+    ("satmap", "fusion.bench_maps", "bench_satmap"),
+    ("bags", "sequences.rosbag_synth", "bench_import"),
 )
 
 #: Sections that take minutes: run only when asked (``run_bench(long=True)``, or ``only``
@@ -57,11 +61,21 @@ def bench_fusion(quick: bool = False) -> dict:
     return out
 
 
-def bench_network(quick: bool = False) -> dict:
-    """Network ms per frame (p50, p95) and peak memory, batch 1, 2 threads: cpu-small and kitti."""
+def bench_network(quick: bool = False, device: str = "auto") -> dict:
+    """Network ms per frame (p50, p95) and peak memory, batch 1, 2 threads: cpu-small and kitti
+    (on a GPU also bf16 at batch 1 and 8)."""
     from flownet.bench import bench_all  # torch
 
-    return bench_all(threads=2, repeats=5 if quick else 20)
+    return bench_all(threads=2, repeats=5 if quick else 20, device=device)
+
+
+def bench_loader(quick: bool = False, device: str = "auto") -> dict:
+    """The training data loader's pairs per second with 0, 1 and 2 workers (cpu-small on
+    procedural pairs) beside the pairs per second a training step on ``device`` consumes."""
+    from flownet.bench import bench_loader as run  # torch
+
+    return run("cpu-small", (0, 1, 2), device=device, batches=3 if quick else 8,
+               train_steps=2 if quick else 4)  # fmt: skip
 
 
 def bench_rendering(quick: bool = False) -> dict:
@@ -84,7 +98,7 @@ def bench_rendering(quick: bool = False) -> dict:
     }
 
 
-def bench_localize(quick: bool = False) -> dict:
+def bench_localize(quick: bool = False, device: str = "auto") -> dict:
     """End-to-end frames per second of ``localize`` (cpu-small, batched) on a synthetic drive."""
     from .frontend import localize  # torch
 
@@ -104,6 +118,7 @@ def bench_localize(quick: bool = False) -> dict:
             batch_size=cfg.batch_size,
             threads=cfg.threads,
             progress=False,
+            device=device,
         )
     return {
         "frames": res.frames,
@@ -168,9 +183,11 @@ def run_bench(
     only: list[str] | None = None,
     progress: Callable[[str], None] = print,
     long: bool = False,
+    device: str = "auto",
 ) -> dict:
     """Every section (``only``: those named), one dict. ``long``: the long-drive sections
-    too (:data:`LONG_SECTIONS`, minutes); ``only`` naming one runs it as well."""
+    too (:data:`LONG_SECTIONS`, minutes); ``only`` naming one runs it as well. ``device``:
+    where the sections that run the network run it (auto | cpu | cuda[:N])."""
     result: dict = {"machine": machine_info(), "quick": quick}
     long_names = {name for name, _, _ in LONG_SECTIONS}
     for name, module, func in SECTIONS + LONG_SECTIONS:
@@ -186,7 +203,10 @@ def run_bench(
             result[name] = {"status": "unavailable", "reason": f"{module}.{func}: {exc}"}
             continue
         try:
-            section = fn(quick=quick, progress=progress) if name in long_names else fn(quick=quick)
+            kwargs = {"progress": progress} if name in long_names else {}
+            if "device" in inspect.signature(fn).parameters:
+                kwargs["device"] = device
+            section = fn(quick=quick, **kwargs)
             section.setdefault("status", "ok")
         except Exception as exc:
             section = {

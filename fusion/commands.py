@@ -87,7 +87,7 @@ def _write_drops(out: Path, m) -> None:
 
 def smooth_drive(inputs: DriveInputs, out: Path, log: Log = print) -> list[str]:
     """Offline batch smoothing: ``fused_batch.tum`` (+ covariances), inputs.json and, with
-    ground truth, metrics.json. Returns the preset's warnings."""
+    ground truth, metrics.json (without, selfcheck.json). Returns the preset's warnings."""
     from .smoother import smooth  # gtsam
 
     cfg, m, warnings = load_drive(inputs, log=log)
@@ -113,7 +113,20 @@ def smooth_drive(inputs: DriveInputs, out: Path, log: Log = print) -> list[str]:
         write_metrics(out / "metrics.json", met)
         pe = met["methods"]["fused_batch"]["position_error_m"]
         log(f"fused_batch position error: median {pe['median']:.2f} m, mean {pe['mean']:.2f} m")
+    else:
+        _selfcheck(out, m, {"fused_batch": (r.poses, r.cov_world())}, cfg, log)
     return warnings
+
+
+def _selfcheck(out: Path, m, methods: dict, cfg, log: Log) -> dict:
+    """A drive without ground truth: selfcheck.json (the methods against the drive's own
+    GPS and odometry, :mod:`fusion.selfcheck`) instead of metrics.json, and its table."""
+    from .selfcheck import build_selfcheck, log_selfcheck, write_selfcheck  # gtsam
+
+    sc = build_selfcheck(m, methods, cfg)
+    log_selfcheck(sc, log)
+    log(f"-> {write_selfcheck(out, sc)}")
+    return sc
 
 
 def track_drive(
@@ -147,6 +160,8 @@ def track_drive(
         met = build_metrics(m.name, m.truth, methods, tr.step_ms, float("nan"), m.datum)
         write_metrics(out / "metrics.json", met)
         _log_online(met, log)
+    else:
+        _selfcheck(out, m, methods, cfg, log)
     return warnings
 
 
@@ -187,6 +202,10 @@ def track_drive_with_network(
     threads: int | None = None,
     lags_s: list[float] | None = None,
     log: Log = print,
+    device: str = "auto",
+    precision: str = "fp32",
+    satellite: Path | None = None,
+    zoom: int | None = None,
 ) -> list[str]:
     """The tracking loop, the network (``checkpoint``) run on patches centred by iSAM2's
     prediction of each frame. Same outputs as :func:`track_drive`, plus the network's rows
@@ -206,6 +225,10 @@ def track_drive_with_network(
         refine=refine,
         tta=tta,
         output_lags_s=lags_s,
+        device=device,
+        precision=precision,
+        satellite=satellite,
+        zoom=zoom,
     )
     out.mkdir(parents=True, exist_ok=True)
     methods = _write_online(out, m, r)
@@ -241,18 +264,23 @@ def track_drive_with_network(
         met = build_metrics(m.name, m.truth, methods, r.step_ms, float("nan"), m.datum)
         write_metrics(out / "metrics.json", met)
         _log_online(met, log)
+    else:
+        _selfcheck(out, m, methods, cfg, log)
     return warnings
 
 
 def compare_drive(inputs: DriveInputs, out: Path, log: Log = print) -> list[str]:
-    """Every method side by side: metrics.json, the TUM files, report.md and its plots.
-    Returns the preset's warnings."""
+    """Every method side by side: metrics.json (selfcheck.json on a drive without ground
+    truth), the TUM files, report.md and its plots. Returns the preset's warnings."""
     from .compare import compare_methods, comparison_metrics, write_tum_files  # gtsam
     from .report import method_table, write_report  # gtsam, matplotlib
 
     cfg, m, warnings = load_drive(inputs, log=log)
     out.mkdir(parents=True, exist_ok=True)
     comp = compare_methods(m, cfg, progress=True)
+    if m.truth is None:
+        _compare_without_truth(out, m, comp, cfg, log)
+        return warnings
     met = comparison_metrics(m, comp)
     write_metrics(out / "metrics.json", met)
     write_tum_files(out, m, comp)
@@ -262,6 +290,18 @@ def compare_drive(inputs: DriveInputs, out: Path, log: Log = print) -> list[str]
         log(line)
     log(f"-> {out / 'metrics.json'}, {report}")
     return warnings
+
+
+def _compare_without_truth(out: Path, m, comp, cfg, log: Log) -> None:
+    """``compare`` on a drive without ground truth: the TUM and covariance files,
+    selfcheck.json and a report.md that says plainly why it has no errors."""
+    from .compare import write_tum_files
+    from .selfcheck import write_selfcheck_report
+
+    write_tum_files(out, m, comp)
+    _write_drops(out, m)
+    sc = _selfcheck(out, m, {k: (comp.poses[k], comp.cov.get(k)) for k in comp.poses}, cfg, log)
+    log(f"-> {write_selfcheck_report(out, m, comp, sc)}")
 
 
 def _check_per_drive(n: int, **paths) -> None:
@@ -331,11 +371,13 @@ def fit_noise_preset(
     vo: list[Path] | None = None,
     checkpoint: Path | None = None,
     correlation: str = "integrated",
+    crossview_offset: bool = False,
     command: str = "",
     log: Log = print,
 ) -> Path:
     """Fit the sensor figures of a fusion preset on drives with ground truth
-    (:func:`fusion.noise_fit.fit_noise`), log them, write the preset ``out`` (named ``name``,
+    (:func:`fusion.noise_fit.fit_noise`; ``crossview_offset``: the slowly varying cross-view
+    offset too), log them, write the preset ``out`` (named ``name``,
     default ``out``'s stem) with its provenance (``command``: the command line that made it).
     Nothing is written when an input is refused."""
     n = len(drives)
@@ -359,6 +401,7 @@ def fit_noise_preset(
         base_name=base,
         checkpoint=checkpoint,
         correlation=correlation,
+        crossview_offset=crossview_offset,
         command=command,
     )
     for line in summary_lines(cfg, figures):

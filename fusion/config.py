@@ -9,7 +9,7 @@ from __future__ import annotations
 from typing import Annotated, Any, Literal
 
 import numpy as np
-from pydantic import Field, Strict
+from pydantic import Field, Strict, model_validator
 
 from sequences.config import StrictModel, load_config
 
@@ -55,6 +55,31 @@ def per_axis(value: float | AxisScale | AxisSeconds) -> np.ndarray:
     return np.full(3, float(value))
 
 
+class CrossviewBiasConfig(StrictModel):
+    """A slowly varying offset of the cross-view rows, in the vehicle frame of each row:
+    ``z_k = X(i) (+) w_k (+) b_k``, ``w_k`` the row's error about the offset (its fitted,
+    correlation-inflated covariance), ``b_k`` a first-order Gauss-Markov process per axis
+    (longitudinal, lateral, yaw) with stationary sigmas ``sigma_*`` and correlation time
+    ``tau_s``. Rows that err alike for seconds (a run of confident rows a metre or two off)
+    then count as one offset and not as independent evidence (:func:`fusion.graph.build_graph`:
+    one variable ``C(k)`` per row, built-in factors only)."""
+
+    enabled: bool = False
+    sigma_long_m: float = Field(1.0, gt=0.0)
+    sigma_lat_m: float = Field(0.5, gt=0.0)
+    sigma_yaw_rad: float = Field(0.02, gt=0.0)
+    #: One correlation time, or one per axis (``{longitudinal, lateral, yaw}``).
+    tau_s: Annotated[float, Field(gt=0.0)] | AxisScale = 10.0
+
+    def sigma_body(self) -> np.ndarray:
+        """Stationary sigmas ``(3,)`` (m, m, rad: longitudinal, lateral, yaw)."""
+        return np.array([self.sigma_long_m, self.sigma_lat_m, self.sigma_yaw_rad])
+
+    def tau_s_body(self) -> np.ndarray:
+        """``tau_s`` per axis (longitudinal, lateral, yaw)."""
+        return per_axis(self.tau_s)
+
+
 class CrossviewConfig(StrictModel):
     """Unary pose factors from the single-frame cross-view front end (crossview.csv)."""
 
@@ -76,12 +101,23 @@ class CrossviewConfig(StrictModel):
     #: then replaces the previous row's factor at every frame).
     error_correlation_s: Annotated[float, Field(ge=0.0)] | AxisSeconds = 0.5
     error_model: Literal["inflate", "ar1_chain"] = "inflate"
+    #: A slowly varying offset on top of ``error_model`` (off: rows about the truth).
+    bias: CrossviewBiasConfig = CrossviewBiasConfig()
     frame_match_max_dt_s: float = Field(0.02, gt=0.0)  # a row's t must be this close to a frame
     #: Per-axis floor on the claimed standard deviations (m, m, rad): a front end that claims
     #: millimetres is never right to that degree, and a near-singular information matrix
     #: would dominate the whole graph.
     min_sigma_m: float = Field(0.05, gt=0.0)
     min_sigma_yaw_rad: float = Field(0.002, gt=0.0)
+
+    @model_validator(mode="after")
+    def _bias_needs_inflate(self):
+        if self.bias.enabled and self.error_model != "inflate":
+            raise ValueError(
+                "crossview.bias needs error_model: inflate (the offset chain links the rows; "
+                "ar1_chain would link them twice)"
+            )
+        return self
 
     def cov_scale_body(self) -> np.ndarray:
         """``cov_scale`` per axis (longitudinal, lateral, yaw)."""

@@ -194,14 +194,20 @@ def demo_sensors(cfg: DemoConfig, drive_path: Path, side: Path) -> None:
     )
 
 
-def run_demo(out: Path, cfg: DemoConfig, cache: Path, progress: bool = True, log=print) -> dict:
-    """The embedded default end to end; returns a summary dict (also written as demo.json)."""
+def run_demo(
+    out: Path, cfg: DemoConfig, cache: Path, progress: bool = True, log=print, device: str = "auto"
+) -> dict:
+    """The embedded default end to end; returns a summary dict (also written as demo.json).
+    ``device``: where the network runs (auto | cpu | cuda[:N], flownet/device.py)."""
+    from flownet.device import resolve_device  # torch
+
     from .compare import compare_methods, comparison_metrics, write_tum_files  # gtsam
     from .frontend import LOCALIZE_REVISION, localize  # torch
     from .network_track import track_with_network  # torch, gtsam
     from .report import method_table, write_report  # gtsam, matplotlib
 
     t_start = time.perf_counter()
+    on = resolve_device(device)
     ckpt = _resolve(cfg.checkpoint)
     fine = _resolve(cfg.refine) if cfg.refine else None
     for path in (ckpt, fine):
@@ -224,6 +230,7 @@ def run_demo(out: Path, cfg: DemoConfig, cache: Path, progress: bool = True, log
     key = file_sha256(ckpt)[:12] + (f"-{file_sha256(fine)[:12]}" if fine else "")
     key += "-mirror" if cfg.tta == "mirror" else ""
     key += f"-v{LOCALIZE_REVISION}"  # what localize does besides the network (its priors)
+    key += "" if on.type == "cpu" else f"-{on.type}"  # a GPU's float sums differ in the last bits
     cv_cache = side / f"crossview-{key}.csv"
     if not cv_cache.is_file():
         res = localize(
@@ -236,6 +243,7 @@ def run_demo(out: Path, cfg: DemoConfig, cache: Path, progress: bool = True, log
             progress=progress,
             refine=fine,
             tta=cfg.tta,
+            device=on,
         )
         declined = res.declined
         with atomic_write(cv_cache.with_suffix(".declined.json")) as f:
@@ -287,6 +295,7 @@ def run_demo(out: Path, cfg: DemoConfig, cache: Path, progress: bool = True, log
             progress=progress,
             refine=fine,
             tta=cfg.tta,
+            device=on,
         )
         timings["tracking_loop_s"] = time.perf_counter() - t
         loop_methods = {"tracking_loop": (lr.filter_poses, lr.filter_cov)}

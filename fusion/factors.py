@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import gtsam
 import numpy as np
-from gtsam.symbol_shorthand import A, G, X
+from gtsam.symbol_shorthand import A, C, G, X
 
 from sequences.frames import cov_world_to_body, rot2, wrap_angle
 
@@ -22,6 +22,7 @@ from .inputs import Measurements
 
 __all__ = [
     "A",
+    "C",
     "FREE_SIGMA_MULT",
     "FREE_SIGMA_RAD",
     "FactorFactory",
@@ -112,6 +113,17 @@ class FactorFactory:
         m = np.broadcast_to(np.asarray(sigma_mult, dtype=float), (3,))
         return cov_b * np.outer(m, m)
 
+    def _crossview_noise(self, pose_w, cov_world, kernel: Kernel | None, sigma_mult):
+        """A row's noise model: its covariance in its vehicle frame, scaled per axis by
+        ``sigma_mult``, with the preset's kernel (threshold shrunk to match)."""
+        c = self.cfg.crossview
+        cov_b = self._scaled(cov_world_to_body(cov_world, float(pose_w[2])), sigma_mult)
+        return robust(
+            gtsam.noiseModel.Gaussian.Covariance(cov_b),
+            kernel or c.kernel,
+            self._kernel_threshold(c.kernel_threshold, sigma_mult),
+        )
+
     def crossview(
         self,
         i: int,
@@ -123,13 +135,7 @@ class FactorFactory:
         """Unary cross-view factor; ``sigma_mult`` (scalar or ``(3,)`` per vehicle-frame
         axis) scales the claimed sigmas (AR(1) weights), and the kernel threshold shrinks
         with it (:meth:`_kernel_threshold`)."""
-        c = self.cfg.crossview
-        cov_b = self._scaled(cov_world_to_body(cov_world, float(pose_w[2])), sigma_mult)
-        noise = robust(
-            gtsam.noiseModel.Gaussian.Covariance(cov_b),
-            kernel or c.kernel,
-            self._kernel_threshold(c.kernel_threshold, sigma_mult),
-        )
+        noise = self._crossview_noise(pose_w, cov_world, kernel, sigma_mult)
         return gtsam.PriorFactorPose2(X(i), gtsam.Pose2(*map(float, pose_w)), noise)
 
     def crossview_position(self, i: int, pose_w: np.ndarray, cov_world: np.ndarray, sigma_mult=1.0):
@@ -146,6 +152,76 @@ class FactorFactory:
             self._kernel_threshold(c.kernel_threshold, sigma_mult),
         )
         return gtsam.PoseTranslationPrior2D(X(i), gtsam.Point2(*map(float, pose_w[:2])), noise)
+
+    def crossview_bias_link(
+        self,
+        i: int,
+        k: int,
+        pose_w: np.ndarray,
+        cov_world: np.ndarray,
+        kernel: Kernel | None = None,
+        sigma_mult=1.0,
+    ):
+        """With a cross-view offset (``crossview.bias``): row ``k``'s error about its offset,
+        ``X(i) -> C(k)`` measured as the identity, ``C(k)`` the row's pose with its offset
+        taken out. The covariance, its AR(1) multipliers and the kernel are those of
+        :meth:`crossview` (the error is in the frame of ``X(i)``, the row's vehicle frame
+        to first order)."""
+        noise = self._crossview_noise(pose_w, cov_world, kernel, sigma_mult)
+        return gtsam.BetweenFactorPose2(X(i), C(k), gtsam.Pose2(), noise)
+
+    def crossview_total_cov(self, pose_w: np.ndarray, cov_world: np.ndarray) -> np.ndarray:
+        """A row's spread about the truth (world frame): its fitted claim plus, with
+        ``crossview.bias``, the offset's stationary covariance in the row's vehicle frame.
+        What one row is tested and trusted with where the offset is not a variable (the
+        tracker's gate and start-up rows)."""
+        b = self.cfg.crossview.bias
+        cov = np.asarray(cov_world, dtype=float)
+        if not b.enabled:
+            return cov
+        R = np.eye(3)
+        R[:2, :2] = rot2(float(pose_w[2]))
+        return cov + R @ np.diag(b.sigma_body() ** 2) @ R.T
+
+    @staticmethod
+    def crossview_bias_unary(k: int, pose_w: np.ndarray, sigma_body: np.ndarray):
+        """The offset's unary term ``|b_k|^2``: ``C(k)`` at the row's pose ``z_k``, the error
+        in the row's vehicle frame, sigmas ``(3,)`` (m, m, rad) from the AR(1) chain."""
+        noise = gtsam.noiseModel.Diagonal.Sigmas(np.asarray(sigma_body, dtype=float))
+        return gtsam.PriorFactorPose2(C(k), gtsam.Pose2(*map(float, pose_w)), noise)
+
+    def crossview_bias_pair(
+        self,
+        k: int,
+        pose_a: np.ndarray,
+        pose_b: np.ndarray,
+        sigma_body: np.ndarray,
+        kernel: Kernel | None = None,
+    ):
+        """The offset's change between consecutive rows ``k-1, k``: ``C(k-1) -> C(k)``
+        measured as ``z_{k-1}^-1 z_k`` (sigmas ``(3,)``, inf on an axis without a link).
+        Robust, so that a failure row is not read as a jump of the offset."""
+        s = np.asarray(sigma_body, dtype=float).copy()
+        free = ~np.isfinite(s)
+        s[free] = FREE_SIGMA_MULT
+        meas = gtsam.Pose2(*map(float, pose_a)).between(gtsam.Pose2(*map(float, pose_b)))
+        noise = robust(
+            gtsam.noiseModel.Diagonal.Sigmas(s),
+            kernel or self.cfg.crossview.kernel,
+            self.cfg.crossview.kernel_threshold,
+        )
+        return gtsam.BetweenFactorPose2(C(k - 1), C(k), meas, noise)
+
+    def crossview_bias_chain(self, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Sigmas of the offset's AR(1) chain over rows at ``t_s``: unary ``(K, 3)``, pair
+        ``(K-1, 3)`` (inf: no link on that axis), per vehicle-frame axis (m, m, rad)."""
+        b = self.cfg.crossview.bias
+        t = np.asarray(t_s, dtype=float)
+        sig, tau = b.sigma_body(), b.tau_s_body()
+        s_u, s_p = np.empty((t.size, 3)), np.empty((max(t.size - 1, 0), 3))
+        for a in range(3):
+            s_u[:, a], s_p[:, a] = ar1.chain_sigmas(t, np.full(t.size, sig[a]), float(tau[a]))
+        return s_u, s_p
 
     def crossview_pair(
         self,

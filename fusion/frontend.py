@@ -10,9 +10,9 @@ point (the OXTS unit, the frame of its ground truth), so every result is moved t
 the camera rig: ``T_w_veh = T_w_prior * T_prior_cam * inverse(T_veh_cam)``, and its
 covariance through the Jacobian of that composition.
 
-Satellite sources. A drive's own mosaic (``satellite/mosaic.png`` + ``mosaic.json``,
-synthetic towns) or HighlyAccurate's per-frame KITTI tiles
-(``<root>/satmap/<date>/<drive>/<frame>.png``, centred on each frame's OXTS fix).
+Satellite sources (:mod:`sequences.satsource`, re-exported here): a drive's own mosaic
+(synthetic towns), HighlyAccurate's per-frame KITTI tiles, or a map the user gives
+(``satellite=``: a GeoTIFF orthophoto or an XYZ tile folder).
 """
 
 from __future__ import annotations
@@ -33,8 +33,14 @@ from sequences.frames import (
 )
 from sequences.inspect_drive import drive_datum
 from sequences.kitti_raw import KittiDrive, open_drive
-from sequences.patches import cut_patch, patch_inside, prepare_ground
-from sequences.satmap import GeoRef, highlyaccurate_m_per_px, read_georef
+from sequences.patches import prepare_ground
+from sequences.satsource import (  # the satellite sources' home; re-exported here
+    MosaicSource,
+    SatelliteSource,
+    TileSource,
+    open_map,
+    satellite_source,
+)
 from sequences.sidecars import crossview_rows_from_enu, read_gps_csv, write_crossview_csv
 
 from .config import load_fusion_config
@@ -55,74 +61,6 @@ __all__ = [
     "localize",
     "satellite_source",
 ]
-
-# ----------------------------------------------------------------------------- satellite
-
-
-class SatelliteSource:
-    """Rasters to cut query patches from: ``raster(i)`` gives frame i's image and georeference."""
-
-    def raster(self, i: int) -> tuple[np.ndarray, GeoRef]:  # pragma: no cover - interface
-        raise NotImplementedError
-
-
-class MosaicSource(SatelliteSource):
-    """One georeferenced mosaic for the whole drive (read once, pyramid level cached)."""
-
-    def __init__(self, sat_dir: Path, m_per_px: float):
-        import cv2
-
-        from sequences.patches import pyramid_level
-
-        img = cv2.imread(str(sat_dir / "mosaic.png"), cv2.IMREAD_COLOR)
-        if img is None:
-            raise InputError(sat_dir / "mosaic.png", "cannot read the satellite mosaic")
-        geo = read_georef(sat_dir / "mosaic.json")
-        self._img, self._geo = pyramid_level(cv2.cvtColor(img, cv2.COLOR_BGR2RGB), geo, m_per_px)
-
-    def raster(self, i: int) -> tuple[np.ndarray, GeoRef]:
-        return self._img, self._geo
-
-
-class TileSource(SatelliteSource):
-    """HighlyAccurate's per-frame KITTI tiles, each centred on the frame's OXTS fix."""
-
-    def __init__(self, tiles_dir: Path, drive: KittiDrive):
-        if drive.oxts is None:
-            raise InputError(drive.path, "HighlyAccurate tiles are centred on OXTS fixes: no oxts/")
-        self.tiles_dir = tiles_dir
-        self.drive = drive
-
-    def raster(self, i: int) -> tuple[np.ndarray, GeoRef]:
-        import cv2
-
-        path = self.tiles_dir / f"{i:010d}.png"
-        img = cv2.imread(str(path), cv2.IMREAD_COLOR)
-        if img is None:
-            raise InputError(path, "satellite tile is missing or unreadable")
-        o = self.drive.oxts.values[i]
-        mpp = highlyaccurate_m_per_px()
-        h, w = img.shape[:2]
-        geo = GeoRef(
-            Datum(*(float(v) for v in o[:3])), -(w - 1) / 2 * mpp, (h - 1) / 2 * mpp, mpp, w, h
-        )
-        return cv2.cvtColor(img, cv2.COLOR_BGR2RGB), geo
-
-
-def satellite_source(drive: KittiDrive, m_per_px: float) -> SatelliteSource:
-    """The drive's mosaic, else HighlyAccurate tiles beside its raw-data root, else an error."""
-    if (drive.path / "satellite" / "mosaic.json").is_file():
-        return MosaicSource(drive.path / "satellite", m_per_px)
-    for root in drive.path.parents[1:3]:
-        tiles = root / "satmap" / drive.date / drive.name
-        if tiles.is_dir():
-            return TileSource(tiles, drive)
-    raise InputError(
-        drive.path,
-        "no satellite imagery: expected satellite/mosaic.png + mosaic.json in the drive, "
-        "or HighlyAccurate tiles in <root>/satmap/<date>/<drive>/",
-    )
-
 
 # ----------------------------------------------------------------------------- rig
 
@@ -181,8 +119,8 @@ class FrameInput:
     ground: np.ndarray  # (3, H, W) float32 in [0, 1]
     K: np.ndarray
     satellite: np.ndarray  # (3, S, S) float32 in [0, 1]
-    T_g_prior: np.ndarray  # prior in the raster georeference's ENU
-    geo: GeoRef
+    T_g_prior: np.ndarray  # prior in ENU about ``datum``, the satellite source's frame
+    datum: Datum
     index: int = -1  # the drive's frame (a refinement stage re-cuts its patch)
 
 
@@ -201,14 +139,23 @@ class NetworkFrontEnd:
         threads: int | None = None,
         refine: Path | None = None,
         tta: str = "none",
+        device: str = "auto",
+        precision: str = "fp32",
+        satellite: Path | None = None,
+        zoom: int | None = None,
     ):
         """``refine``: a refinement checkpoint (flownet/two_stage.py) run on a patch re-cut at
         each first-stage estimate. ``tta="mirror"``: each frame and its mirror image averaged
-        (flownet/tta.py; the checkpoint's single-pass calibration is kept)."""
+        (flownet/tta.py; the checkpoint's single-pass calibration is kept). ``device``
+        (auto | cpu | cuda[:N]) and ``precision`` (fp32 | bf16 | fp16): flownet/device.py.
+        ``satellite``: a GeoTIFF or an XYZ tile folder (``zoom``) instead of the drive's own
+        imagery (:func:`sequences.satsource.satellite_source`)."""
+        from flownet.device import resolve
         from flownet.inference import load_model
         from flownet.tta import check_tta
 
         # The cheap checks first, so bad input is reported before the model is loaded.
+        device = resolve(device, precision)
         check_tta(tta, refining=refine is not None)
         for path in (checkpoint, refine):
             if path is not None and not Path(path).is_file():
@@ -217,14 +164,16 @@ class NetworkFrontEnd:
             raise InputError(drive.path, "drive has no image_02 frames for the network")
         if drive.calib is None:
             raise InputError(drive.path, "no calib_cam_to_cam.txt beside the drive: K is unknown")
-        self.model = load_model(checkpoint, threads=threads)  # CheckpointError: one line
+        user_map = None if satellite is None else open_map(satellite, zoom)
+        # CheckpointError, DeviceError: one line
+        self.model = load_model(checkpoint, threads=threads, device=device, precision=precision)
         cfg = self.model.cfg
         self.ground_wh = (int(cfg.ground_width_px), int(cfg.ground_height_px))
         self.sat_px = int(cfg.sat_size_px)
         self.m_per_px = float(cfg.m_per_px)
         self.drive = drive
         self.rig = drive.rig
-        self.source = satellite_source(drive, self.m_per_px)
+        self.source = user_map or satellite_source(drive, self.m_per_px, zoom=zoom)
         self.refiner = None
         if refine is not None:
             from flownet.two_stage import load_refiner
@@ -232,7 +181,7 @@ class NetworkFrontEnd:
             self.refiner = load_refiner(refine, self.model)
             self.fine_px = int(self.refiner.model.cfg.sat_size_px)
             self.fine_m_per_px = float(self.refiner.model.cfg.m_per_px)
-            self.fine_source = satellite_source(drive, self.fine_m_per_px)
+            self.fine_source = user_map or satellite_source(drive, self.fine_m_per_px)
         if tta == "mirror":
             from flownet.tta import MirrorAveraged
 
@@ -241,24 +190,24 @@ class NetworkFrontEnd:
     def recut(self, f: FrameInput, T_prior_centre: np.ndarray) -> np.ndarray:
         """The refinement's patch of frame ``f`` centred on a pose in its prior's frame (black
         where it leaves the map: the first stage's patch was inside, this one is smaller)."""
-        img, geo = self.fine_source.raster(f.index)
-        T_g = compose(poses_between_datums(f.T_g_prior, f.geo.datum, geo.datum), T_prior_centre)
-        return _chw_unit(cut_patch(img, geo, T_g, self.fine_px, self.fine_m_per_px))
+        T_g = compose(f.T_g_prior, T_prior_centre)
+        p = self.fine_source.patch(
+            f.index, T_g, f.datum, self.fine_px, self.fine_m_per_px, partial=True
+        )
+        return _chw_unit(p.image)
 
     def prepare(self, i: int, T_w_prior: np.ndarray, datum: Datum) -> FrameInput | str:
         """Inputs of frame i around the prior (world ENU about ``datum``), or a decline reason."""
-        img, geo = self.source.raster(i)
-        T_g_prior = poses_between_datums(T_w_prior, datum, geo.datum)
-        if not patch_inside(geo, T_g_prior, self.sat_px, self.m_per_px):
-            return "patch outside the satellite map"
-        sat = cut_patch(img, geo, T_g_prior, self.sat_px, self.m_per_px)
+        p = self.source.patch(i, T_w_prior, datum, self.sat_px, self.m_per_px)
+        if isinstance(p, str):
+            return p
         ground, K = prepare_ground(self.drive.image(i), self.drive.calib, self.ground_wh)
         return FrameInput(
             _chw_unit(ground),
             K.astype(np.float32),
-            _chw_unit(sat),
-            T_g_prior,
-            geo,
+            _chw_unit(p.image),
+            p.T_prior,
+            p.datum,
             i,
         )
 
@@ -285,7 +234,7 @@ class NetworkFrontEnd:
             T_g_veh, cov_g = camera_to_vehicle(
                 T_g_cam, p.cov_world(float(f.T_g_prior[2])), self.rig.T_veh_cam
             )
-            T_w_veh = poses_between_datums(T_g_veh, f.geo.datum, datum)
+            T_w_veh = poses_between_datums(T_g_veh, f.datum, datum)
             # The two datums' tangent planes differ by a rotation of well under a milliradian
             # across a town; the covariance is kept in the shared east/north axes.
             out.append((T_w_veh, cov_g, float(p.score)))
@@ -315,10 +264,16 @@ def localize(
     refine: Path | None = None,
     tta: str = "none",
     max_prior_yaw_sigma_deg: float = 5.0,
+    device: str = "auto",
+    precision: str = "fp32",
+    satellite: Path | None = None,
+    zoom: int | None = None,
 ) -> LocalizeResult:
     """Run the network over every frame of a drive; write crossview.csv (atomically).
     ``refine``: a refinement checkpoint for a second, finer stage (flownet/two_stage.py);
-    ``tta``: ``"mirror"`` averages each frame with its mirror image (flownet/tta.py).
+    ``tta``: ``"mirror"`` averages each frame with its mirror image (flownet/tta.py);
+    ``device`` and ``precision`` as for :class:`NetworkFrontEnd`; ``satellite`` (a GeoTIFF
+    or an XYZ tile folder, ``zoom``) instead of the drive's own imagery.
 
     A frame whose prior heading is not yet established (1-sigma above
     ``max_prior_yaw_sigma_deg``, as in the tracking loop: the network was trained on
@@ -327,8 +282,21 @@ def localize(
     and degrees off."""
     from tqdm import tqdm
 
+    from flownet.device import resolve
+
+    device = resolve(device, precision)  # one line before the drive is read
     drive = open_drive(drive_path)
-    fe = NetworkFrontEnd(checkpoint, drive, threads=threads, refine=refine, tta=tta)
+    fe = NetworkFrontEnd(
+        checkpoint,
+        drive,
+        threads=threads,
+        refine=refine,
+        tta=tta,
+        device=device,
+        precision=precision,
+        satellite=satellite,
+        zoom=zoom,
+    )
     datum = _drive_datum(drive, sidecar_dir)
     priors, yaw_sigma, how = gps_heading_prior(drive.path, sidecar_dir, datum)
     n = drive.n_frames if max_frames is None else min(drive.n_frames, int(max_frames))

@@ -60,11 +60,12 @@ from . import ar1
 from .ar1 import chain_sigmas as gps_chain_sigmas
 from .ar1 import unary_weights as ar1_unary_weights
 from .config import FusionConfig, OdometryGaussMarkovConfig
-from .factors import FREE_SIGMA_RAD, A, FactorFactory, G, GpsEpoch, X
+from .factors import FREE_SIGMA_RAD, A, C, FactorFactory, G, GpsEpoch, X
 from .inputs import Measurements
 
 __all__ = [
     "A",
+    "C",
     "FREE_SIGMA_RAD",
     "FactorFactory",
     "G",
@@ -237,7 +238,11 @@ def build_graph(
         # chain (unary terms with their weights, pair terms on the change of error).
         k_u, k_p = ff.crossview_chain(m.t_s[m.cv_frame])
         keep = np.ones(m.cv_frame.size, bool) if crossview_keep is None else crossview_keep
+        if cfg.crossview.bias.enabled:
+            _add_crossview_bias(graph, values, ff, m, init, k_u, keep, crossview_kernel)
         for k in range(m.cv_frame.size):
+            if cfg.crossview.bias.enabled:
+                continue
             if keep[k]:
                 graph.add(
                     ff.crossview(
@@ -279,10 +284,38 @@ def build_graph(
     return graph, values
 
 
+def _add_crossview_bias(graph, values, ff, m, init, k_u, keep, kernel) -> None:
+    """The rows with a slowly varying offset (``crossview.bias``): per row ``C(k)`` (its
+    pose with the offset taken out; initial value its frame's), the link ``X(i) -> C(k)``
+    (the row's error about the offset, with the AR(1) multipliers ``k_u`` of
+    ``error_model: inflate``; left out for a row not in ``keep``), the offset's unary term
+    and its pair term to the previous row (the offset's exact AR(1) chain, all rows)."""
+    s_u, s_p = ff.crossview_bias_chain(m.t_s[m.cv_frame])
+    for k in range(m.cv_frame.size):
+        i = int(m.cv_frame[k])
+        values.insert(C(k), gtsam.Pose2(*map(float, init[i])))
+        if keep[k]:
+            graph.add(ff.crossview_bias_link(i, k, m.cv_pose[k], m.cv_cov[k], kernel, k_u[k]))
+        graph.add(ff.crossview_bias_unary(k, m.cv_pose[k], s_u[k]))
+        if k > 0 and np.isfinite(s_p[k - 1]).any():
+            graph.add(ff.crossview_bias_pair(k, m.cv_pose[k - 1], m.cv_pose[k], s_p[k - 1], kernel))
+
+
 def crossview_mahalanobis2(m: Measurements, cfg: FusionConfig, values) -> np.ndarray:
     """Squared Mahalanobis distance (K,) of each cross-view row from the estimate in
-    ``values``, with the row's claimed covariance (no kernel, no AR(1) weight)."""
+    ``values``, with the row's claimed covariance (no kernel, no AR(1) weight); with a
+    cross-view offset (``crossview.bias``), of the row's pose with its offset taken out
+    (``C(k)``, the link's error)."""
     ff = FactorFactory(cfg)
+    if cfg.crossview.bias.enabled:
+        return np.array(
+            [
+                2.0 * ff.crossview_bias_link(int(i), k, pose, cov, "none").error(values)
+                for k, (i, pose, cov) in enumerate(
+                    zip(m.cv_frame, m.cv_pose, m.cv_cov, strict=True)
+                )
+            ]
+        )
     return np.array(
         [
             2.0 * ff.crossview(int(i), pose, cov, "none").error(values)

@@ -68,6 +68,10 @@ def track_with_network(
     refine: Path | None = None,
     tta: str = "none",
     output_lags_s: tuple[float, ...] | None = None,
+    device: str = "auto",
+    precision: str = "fp32",
+    satellite: Path | None = None,
+    zoom: int | None = None,
 ) -> NetworkTrackResult:
     """The tracking loop: iSAM2's prediction of each new frame (the previous estimate carried
     forward by odometry, with the GPS so far) sets the centre and heading of the patch given
@@ -80,16 +84,31 @@ def track_with_network(
 
     ``measurements`` (``fusion.inputs.load_measurements`` without cross-view rows) replaces
     the GPS and odometry read from ``sidecar_dir``; ``refine`` and ``tta`` as for
-    :func:`localize`; ``output_lags_s`` as for :class:`fusion.tracker.Tracker`.
+    :func:`localize`; ``output_lags_s`` as for :class:`fusion.tracker.Tracker`; ``device``
+    and ``precision``, ``satellite`` and ``zoom`` as for
+    :class:`fusion.frontend.NetworkFrontEnd`.
     """
     from tqdm import tqdm
 
+    from flownet.device import resolve
+
+    device = resolve(device, precision)  # one line before the drive is read
     drive = open_drive(drive_path)
     cfg = load_fusion_config(config)
     m = measurements
     if m is None:
         m = load_measurements(drive_path, cfg, sidecar_dir=sidecar_dir, use_crossview=False)
-    fe = NetworkFrontEnd(checkpoint, drive, threads=threads, refine=refine, tta=tta)
+    fe = NetworkFrontEnd(
+        checkpoint,
+        drive,
+        threads=threads,
+        refine=refine,
+        tta=tta,
+        device=device,
+        precision=precision,
+        satellite=satellite,
+        zoom=zoom,
+    )
     datum = m.datum
     tr = Tracker(cfg, output_lags_s=output_lags_s)
     n = m.n_frames

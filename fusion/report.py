@@ -337,10 +337,17 @@ def write_report(out: Path, m: Measurements, comp: Comparison, metrics: dict) ->
             *consistency,
             "",
         ]
-    lines += [
-        "## Inputs left out or reported",
-        "",
-    ]
+    lines += inputs_lines(m, comp)
+    lines += ["", "## Plots", ""] + [f"![{p.stem}]({p.name})" for p in pngs]
+    path = out / "report.md"
+    with atomic_write(path) as f:
+        f.write("\n".join(lines) + "\n")
+    return path
+
+
+def inputs_lines(m: Measurements, comp: Comparison) -> list[str]:
+    """report.md's sections on the inputs left out and the odometry scale calibration."""
+    lines = ["## Inputs left out or reported", ""]
     lines += [f"- {ln}" for ln in m.drops.lines()] or ["- nothing"]
     tracker_drops = comp.extra.get("isam2_drops")
     if tracker_drops is not None and tracker_drops.lines():
@@ -357,8 +364,4 @@ def write_report(out: Path, m: Measurements, comp: Comparison, metrics: dict) ->
         ]
         if "isam2_odometry_scale" in comp.extra:
             lines.append(f"- online: scale {comp.extra['isam2_odometry_scale']:.4f} at the end")
-    lines += ["", "## Plots", ""] + [f"![{p.stem}]({p.name})" for p in pngs]
-    path = out / "report.md"
-    with atomic_write(path) as f:
-        f.write("\n".join(lines) + "\n")
-    return path
+    return lines

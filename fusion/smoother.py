@@ -85,6 +85,8 @@ def _crossview_d2(m: Measurements, cfg: FusionConfig, values, poses: np.ndarray)
     k = m.cv_frame.size
     if k == 0:
         return np.zeros(0)
+    if cfg.crossview.bias.enabled:  # about each row's offset, not its measured pose
+        return crossview_mahalanobis2(m, cfg, values)
     z = np.asarray(m.cv_pose, dtype=float)
     x = np.asarray(poses, dtype=float)[m.cv_frame]
     c, s = np.cos(z[:, 2]), np.sin(z[:, 2])

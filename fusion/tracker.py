@@ -52,7 +52,7 @@ from sequences.frames import between, compose, rot2, wrap_angle
 from . import ar1
 from .calibration import OnlineScale
 from .config import FusionConfig
-from .factors import FREE_SIGMA_RAD, A, FactorFactory, G, GpsEpoch, X
+from .factors import FREE_SIGMA_RAD, A, C, FactorFactory, G, GpsEpoch, X
 from .graph import vo_phi, vo_unary_sigmas
 from .inputs import (
     DropLog,
@@ -133,6 +133,8 @@ class Tracker:
         self._weak: dict | None = None  # the weak prior on the first frame
         self._cv_last: dict | None = None  # the newest cross-view row (AR(1) chain end)
         self._cv_prev_t: float | None = None  # time of the previous row received
+        self._bias_last: dict | None = None  # the newest row's offset unary (chain end)
+        self._bias_rows = 0  # rows given an offset variable C(k) so far
         self._remove: list[int] = []  # iSAM2 factor indices to remove at the next update
         self.last_cpu_ms = 0.0
         self.last_result = None  # gtsam.ISAM2Result of the latest update (for benchmarks)
@@ -483,16 +485,19 @@ class Tracker:
         # the established gate takes the inflated covariance instead: looser).
         infl = self.ff.crossview_inflation(dt_rows)
         gate_infl = infl if self.cfg.isam2.crossview_gate.inflate else np.ones(3)
-        cov_gate = inflate_vehicle_axes(cov, float(pose_w[2]), gate_infl)
+        # With a cross-view offset, a single row spreads about the truth by its claim and
+        # the offset together: that is what the gate and a start-up row go by.
+        cov_one = self.ff.crossview_total_cov(pose_w, cov)
+        cov_gate = inflate_vehicle_axes(cov_one, float(pose_w[2]), gate_infl)
         if self.cfg.isam2.crossview_gate.enabled and not self._gate(
-            i, float(t_s), pose_w, cov, cov_gate
+            i, float(t_s), pose_w, cov_one, cov_gate
         ):
             return False
-        if not self._heading_trusted(i, pose_w, cov):
+        if not self._heading_trusted(i, pose_w, cov_one):
             # Start-up: the row's position only, until the heading is established from
             # motion (or from agreeing rows without GPS): a row whose heading is far off
             # would otherwise turn the whole young track.
-            self._new_graph.add(self.ff.crossview_position(i, pose_w, cov, np.sqrt(infl)))
+            self._new_graph.add(self.ff.crossview_position(i, pose_w, cov_one, np.sqrt(infl)))
             self._position_only_rows_new = True
             self.drops.add(
                 "crossview", "rows taken for their position only (heading not yet established)"
@@ -500,6 +505,9 @@ class Tracker:
             return True
         last = self._cv_last
         w_new = np.ones(3)
+        if c.bias.enabled:
+            self._add_bias_row(i, float(t_s), pose_w, cov, infl)
+            return True
         if c.error_model == "inflate":
             # Every row weighted by the interior AR(1) factor of each axis; nothing replaced.
             factor = self.ff.crossview(i, pose_w, cov, None, np.sqrt(infl))
@@ -539,6 +547,40 @@ class Tracker:
             "index": None,
         }
         return True
+
+    def _add_bias_row(
+        self, i: int, t_s: float, pose_w: np.ndarray, cov: np.ndarray, infl: np.ndarray
+    ) -> None:
+        """A row with its offset (``crossview.bias``; :func:`fusion.graph.build_graph`'s
+        factors): ``C(k)`` stamped with the row's time, the link from its frame, the
+        offset's pair term to the previous row and its unary term at the chain-end weight;
+        the previous row's unary drops to its interior weight (replaced), as the GPS bias
+        chain's, so each filtering answer is the batch answer of the rows so far."""
+        b = self.cfg.crossview.bias
+        sig = b.sigma_body()
+        k = self._bias_rows
+        self._bias_rows += 1
+        self._insert(C(k), self._pose_guess(i), t_s)
+        self._new_graph.add(self.ff.crossview_bias_link(i, k, pose_w, cov, None, np.sqrt(infl)))
+        last = self._bias_last
+        w_new = np.ones(3)
+        if last is not None and last["k"] == k - 1 and t_s > last["t"] and self._alive(last["t"]):
+            phi = ar1.phi_per_axis(t_s - last["t"], b.tau_s_body())
+            if (phi > 0.0).any():
+                self._new_graph.add(
+                    self.ff.crossview_bias_pair(
+                        k, last["pose"], pose_w, sig * ar1.pair_sigma_mult(phi)
+                    )
+                )
+                w_last, w_new = ar1.extend(last["w"], phi)
+                self._replace(last, self._bias_unary(last["k"], last["pose"], w_last))
+        pos = self._new_graph.size()
+        self._new_graph.add(self._bias_unary(k, pose_w, w_new))
+        self._bias_last = {"k": k, "t": t_s, "pose": pose_w, "w": w_new, "pos": pos, "index": None}
+
+    def _bias_unary(self, k: int, pose_w: np.ndarray, w: np.ndarray):
+        sig = self.cfg.crossview.bias.sigma_body() / np.sqrt(np.maximum(w, 1e-12))
+        return self.ff.crossview_bias_unary(k, pose_w, sig)
 
     def _heading_trusted(self, i: int, pose_w: np.ndarray, cov: np.ndarray) -> bool:
         """Whether cross-view headings go into the graph yet (latched once true): the
@@ -711,7 +753,7 @@ class Tracker:
             and self._cv_last["pos"] >= 0
         ):
             self._cv_last["index"] = int(res.getNewFactorsIndices()[self._cv_last["pos"]])
-        for entry in (self._gps_unary, self._weak, self._vo_last):
+        for entry in (self._gps_unary, self._weak, self._vo_last, self._bias_last):
             if entry is not None and entry["index"] is None:
                 entry["index"] = int(res.getNewFactorsIndices()[entry["pos"]])
         self._new_graph = gtsam.NonlinearFactorGraph()

@@ -168,7 +168,8 @@ def plot_track(drive: KittiDrive, out_png: Path, sidecar_dir: Path | None = None
     ax.set_ylabel("north [m]")
     ax.set_title(drive.name)
     ax.grid(alpha=0.3)
-    ax.legend(loc="best", fontsize=8)
+    if ax.get_legend_handles_labels()[0]:  # a drive with odometry only has nothing to place
+        ax.legend(loc="best", fontsize=8)
     fig.tight_layout()
     out_png = Path(out_png)
     with atomic_write(out_png, "wb") as f:

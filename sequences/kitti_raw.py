@@ -7,6 +7,10 @@ Layout (real KITTI and satfuse's synthetic drives share it)::
     ROOT/<date>/<date>_drive_<NNNN>_sync/image_02/timestamps.txt
     ROOT/<date>/<date>_drive_<NNNN>_sync/oxts/data/0000000000.txt ...
     ROOT/<date>/<date>_drive_<NNNN>_sync/oxts/timestamps.txt
+    ROOT/<date>/<date>_drive_<NNNN>_sync/frames/timestamps.txt   (neither camera nor truth)
+
+A drive with neither image_02/ nor oxts/ (a ROS bag of GPS and odometry, imported by
+``sequences.rosbag_import``) takes its frames from ``frames/timestamps.txt``.
 
 Timestamps are kept as integer nanoseconds since the Unix epoch (UTC): a float64 in
 seconds keeps only about 0.2 us at 2011 epochs, so seconds are derived on demand.
@@ -62,6 +66,8 @@ OXTS_FIELDS: tuple[str, ...] = (
 )
 
 NS_PER_S = 1_000_000_000
+#: The frame clock of a drive with neither camera nor ground truth (see the module docstring).
+FRAME_CLOCK_DIR = "frames"
 _TS_RE = re.compile(r"^(\d{4}-\d{2}-\d{2} \d{2}:\d{2}:\d{2})(?:\.(\d{1,9}))?$")
 _DRIVE_RE = re.compile(r"^(\d{4}_\d{2}_\d{2})_drive_(\d{4})_sync$")
 
@@ -396,9 +402,13 @@ def open_drive(path: str | Path) -> KittiDrive:
     path = Path(path)
     if not path.is_dir():
         raise InputError(path, "drive folder does not exist")
-    oxts_dir, img_dir = path / "oxts", path / "image_02"
-    if not oxts_dir.is_dir() and not img_dir.is_dir():
-        raise InputError(path, "not a KITTI raw drive folder (no oxts/ or image_02/)")
+    oxts_dir, img_dir, clock_dir = (
+        path / "oxts",
+        path / "image_02",
+        path / FRAME_CLOCK_DIR,
+    )
+    if not (oxts_dir.is_dir() or img_dir.is_dir() or clock_dir.is_dir()):
+        raise InputError(path, "not a KITTI raw drive folder (no oxts/, image_02/ or frames/)")
     m = _DRIVE_RE.match(path.name)
     date, drive_id = (m.group(1), m.group(2)) if m else (path.parent.name, path.name)
 
@@ -428,6 +438,8 @@ def open_drive(path: str | Path) -> KittiDrive:
                 path, f"frame count disagrees: {len(oxts_t)} OXTS frames but {len(img_t)} images"
             )
         frame_t = img_t
+    if frame_t is None:  # neither truth nor camera (an imported bag): its frame clock
+        frame_t = read_timestamps(clock_dir / "timestamps.txt")
     calib = path.parent / "calib_cam_to_cam.txt"
     return KittiDrive(
         path=path,

@@ -158,7 +158,7 @@ def test_resnet_cells_are_centred_where_the_presets_say():
     offset = u - ENCODER_STRIDE * 16
     assert (u, v) == (ENCODER_STRIDE * 16 + offset, ENCODER_STRIDE * 16 + offset)
     assert offset == 0.0  # not 3.5: a strided convolution does not average its cell
-    for name in ("cpu-small", "cpu-small-pano", "kitti", "vigor"):
+    for name in ("cpu-small", "cpu-small-pano", "kitti", "kitti-paper-text", "vigor"):
         assert load_flownet_config(name).model.feature_centre_px == offset, name
 
 

@@ -11,13 +11,21 @@ from flownet.checkpoint import (
     load_checkpoint,
     save_checkpoint,
 )
-from flownet.config import load_flownet_config, tiny_config
+from flownet.config import FlownetConfig, load_flownet_config, tiny_config
 from flownet.corr import CorrPyramid, window_lookup
 from flownet.data import collate, open_split
 from flownet.errors import CheckpointError, FlownetInputError
 from flownet.losses import total_loss
-from flownet.model import DenseFlowNet
+from flownet.model import DenseFlowNet, count_parameters
 from flownet.update import convex_upsample
+from sequences.config import parse_config
+from sequences.errors import ConfigError
+
+# The authors' network at the paper's KITTI sizes (their models_kitti.BEV_corr: ResNet18
+# encoders, RAFT refine/context/update blocks): the parameters of the modules its forward
+# pass calls, counted with forward hooks (torchvision's unused layer3, layer4 and fc, and an
+# unused LM damping parameter, left out). docs/flownet.md gives the command.
+OFFICIAL_KITTI_FORWARD_PARAMETERS = 29_846_339
 
 
 def _batch(cfg, n=2, seed=0, noise=0.5):
@@ -197,3 +205,114 @@ def test_correlation_initialised_flow_starts_at_the_soft_argmax():
         tiny_config(init_flow_from_correlation=False).model
     )
     assert model_config_hash(cfg.model) != model_config_hash(tiny_config().model)
+
+
+def test_kitti_preset_is_the_official_network_by_parameter_count():
+    model = DenseFlowNet(load_flownet_config("kitti").model)
+    n = count_parameters(model)
+    assert abs(n - OFFICIAL_KITTI_FORWARD_PARAMETERS) <= 0.02 * OFFICIAL_KITTI_FORWARD_PARAMETERS
+    text = DenseFlowNet(load_flownet_config("kitti-paper-text").model)
+    assert count_parameters(text) < 0.6 * n  # the paper's text: one light residual block
+
+
+BLOCK_OPTIONS = {
+    "raft-refine": dict(refine_block="raft", refine_res_blocks=2),
+    "no-residual": dict(refine_res_blocks=0),
+    "sep-gru": dict(gru="sep1x5"),
+    "encoder-tail": dict(encoder_tail_blocks=2),
+    "widths": dict(
+        motion_corr_dims=(24, 12), motion_flow_dims=(8, 4), flow_head_dim=24, conf_head_dims=(24, 8)
+    ),
+    "official-like": dict(
+        refine_block="raft",
+        refine_res_blocks=6,
+        encoder_tail_blocks=2,
+        gru="sep1x5",
+        motion_corr_dims=(32, 24),
+        motion_flow_dims=(16, 8),
+        flow_head_dim=32,
+        conf_head_dims=(32, 8),
+        upsample_every_iter=True,
+        pose_from_full_res=True,
+    ),
+}
+
+
+@pytest.fixture(scope="module")
+def tiny_batch_and_shapes():
+    """One tiny batch and the light network's parameter shapes, shared by the option tests."""
+    light = DenseFlowNet(tiny_config().model)
+    return _batch(tiny_config()), {k: v.shape for k, v in light.state_dict().items()}
+
+
+@pytest.mark.parametrize("name", sorted(BLOCK_OPTIONS))
+def test_each_block_option_builds_and_trains(name, tiny_batch_and_shapes):
+    b, light = tiny_batch_and_shapes
+    torch.manual_seed(0)
+    cfg = tiny_config(**BLOCK_OPTIONS[name])
+    model = DenseFlowNet(cfg.model)
+    # the option took effect: other parameters than the light network's
+    assert {k: v.shape for k, v in model.state_dict().items()} != light
+    out, losses = _loss(model, cfg, b)
+    S, it = cfg.model.sat_size_px, cfg.model.iters
+    assert len(out["flows"]) == it and out["flows"][-1].shape == (2, 2, S, S)
+    assert torch.isfinite(out["pose"]).all() and torch.isfinite(losses["total"])
+    losses["total"].backward()
+    grads = [p.grad for p in model.update.parameters() if p.requires_grad]
+    assert all(g is not None and torch.isfinite(g).all() for g in grads)
+
+
+def test_block_options_are_typed_and_strict():
+    k = load_flownet_config("kitti").model
+    assert (k.refine_block, k.gru, k.encoder_tail_blocks) == ("raft", "sep1x5", 2)
+    assert k.motion_corr_dims == (256, 192) and k.conf_head_widths == (256, 64)
+    small = load_flownet_config("cpu-small").model
+    assert small.motion_corr_widths == (96, 48) and small.flow_head_width == 48
+    base = load_flownet_config("kitti").model_dump(mode="json")
+    for key, value in (("gru", "lstm"), ("conf_head_dims", [0]), ("refine_block", "big")):
+        data = {**base, "model": {**base["model"], key: value}}
+        with pytest.raises(ConfigError, match=key):
+            parse_config(data, FlownetConfig, source="kitti.yaml")
+
+
+def test_inference_solves_the_pose_only_at_the_last_iteration(tiny_batch_and_shapes):
+    b, _ = tiny_batch_and_shapes
+    torch.manual_seed(0)
+    cfg = tiny_config(upsample_every_iter=True, pose_from_full_res=True, gru="sep1x5")
+    model = DenseFlowNet(cfg.model).eval()
+    args = (b["ground"], b["K"], b["camera_height_m"], b["satellite"])
+    solves = []
+    solve = model.solve_pose
+    model.solve_pose = lambda *a: solves.append(1) or solve(*a)
+    with torch.no_grad():
+        last = model(*args)
+        n_last = len(solves)
+        every = model(*args, every_iteration=True)
+    it = cfg.model.iters
+    assert n_last == 1 and len(solves) == 1 + it
+    assert last["poses"].shape == (2, 1, 3) and every["poses"].shape == (2, it, 3)
+    assert len(last["flows"]) == len(last["confidences"]) == 1 and len(every["flows"]) == it
+    for key in ("pose", "cov_raw", "n_eff", "weight_sum", "confidence_cells"):
+        assert torch.equal(last[key], every[key]), key
+    assert torch.equal(last["poses"][:, -1], every["poses"][:, -1])
+    assert torch.equal(last["pose_valid"][:, -1], every["pose_valid"][:, -1])
+    assert torch.equal(last["flows"][-1], every["flows"][-1])
+    model.train()  # training (the loss reads every iteration) makes them all
+    assert model(*args)["poses"].shape == (2, it, 3)
+
+
+def test_separable_gru_convolves_the_context_once_with_the_same_result():
+    from flownet.update import SepConvGRU
+
+    torch.manual_seed(3)
+    gru = SepConvGRU(8, 6, 5)
+    h, ctx, motion = torch.randn(2, 8, 7, 9), torch.randn(2, 6, 7, 9), torch.randn(2, 5, 7, 9)
+
+    def step(convzr, convq, h):  # RAFT's gate equations on the whole input
+        x = torch.cat((ctx, motion), 1)
+        z, r = torch.sigmoid(convzr(torch.cat((h, x), 1))).chunk(2, dim=1)
+        q = torch.tanh(convq(torch.cat((r * h, x), 1)))
+        return (1 - z) * h + z * q
+
+    ref = step(gru.convzr2, gru.convq2, step(gru.convzr1, gru.convq1, h))
+    assert torch.allclose(gru(h, gru.prepare(ctx), motion), ref, atol=1e-5)

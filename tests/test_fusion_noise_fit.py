@@ -392,3 +392,50 @@ def test_check_provenance(fitted, tmp_path):
     before = file_sha256(b)
     b.write_bytes(b"network b, retrained")
     assert file_sha256(b) != before and check_provenance(with_ckpt, "net", b) is not None
+
+
+def _two_part_errors(seed: int, s: float, tau_w: float, sigma_b: float, tau_b: float):
+    """Errors of one axis on 6 stretches of 12 s at 10 Hz: a claim-scaled AR(1) part plus a
+    Gauss-Markov offset that the claims know nothing of."""
+    rng = np.random.default_rng(seed)
+    t = np.concatenate([100.0 * k + 0.1 * np.arange(120) for k in range(6)])
+    owner = np.repeat(np.arange(6), 120)
+    claim = np.exp(rng.uniform(np.log(0.5), np.log(8.0), t.size))  # claimed variances
+    w, b = np.empty(t.size), np.empty(t.size)
+    for k in range(t.size):
+        if k == 0 or owner[k] != owner[k - 1]:
+            w[k], b[k] = rng.normal(), sigma_b * rng.normal()
+            continue
+        pw, pb = np.exp(-0.1 / tau_w), np.exp(-0.1 / tau_b)
+        w[k] = pw * w[k - 1] + np.sqrt(1 - pw**2) * rng.normal()
+        b[k] = pb * b[k - 1] + sigma_b * np.sqrt(1 - pb**2) * rng.normal()
+    return t, owner, claim, np.sqrt(s * claim) * w + b
+
+
+@pytest.mark.slow
+def test_offset_fit_recovers_both_parts():
+    """The two-part fit (fit-noise with the cross-view offset) gives back the claim scale,
+    the claim part's correlation time and the offset's sigma and time; on errors without
+    an offset it finds none worth the name."""
+    from fusion.noise_fit.crossview_bias import fit_offset
+
+    t, owner, claim, e = _two_part_errors(0, 0.2, 0.8, 1.0, 3.0)
+    update, fig = fit_offset(
+        np.column_stack([e, e, e]), np.column_stack([claim] * 3), np.full(3, 1e-6), t, owner
+    )
+    b = update["bias"]
+    assert b["enabled"] is True
+    assert update["cov_scale"]["longitudinal"] == pytest.approx(0.2, rel=0.3)
+    assert update["error_correlation_s"]["longitudinal"] == pytest.approx(0.8, rel=0.3)
+    assert b["sigma_long_m"] == pytest.approx(1.0, rel=0.3)
+    assert b["tau_s"]["longitudinal"] == pytest.approx(3.0, rel=0.5)
+    nll, nll0 = fig["neg_log_likelihood"], fig["neg_log_likelihood_without_offset"]
+    assert nll0["longitudinal"] - nll["longitudinal"] > 50  # the offset explains a lot
+
+    t, owner, claim, e = _two_part_errors(1, 0.2, 0.8, 0.0, 3.0)
+    update, fig = fit_offset(
+        np.column_stack([e, e, e]), np.column_stack([claim] * 3), np.full(3, 1e-6), t, owner
+    )
+    nll, nll0 = fig["neg_log_likelihood"], fig["neg_log_likelihood_without_offset"]
+    assert nll0["lateral"] - nll["lateral"] < 3.0
+    assert update["cov_scale"]["lateral"] == pytest.approx(0.2, rel=0.3)

@@ -1,13 +1,15 @@
-# cpu-small for north-aligned equirectangular panoramas (the synthetic towns' panorama mode,
-# VIGOR-like). Stage 2: a second cosine cycle from stage 1
-# (experiments/cpu-small-pano-stage1.yaml, whose comments give the sizes: 384 x 192 ground,
-# cpu-small's satellite side and 3 GRU iterations) on 2.4x the training panoramas (data/pano
-# plus data/pano-train2: 16 more towns, `satfuse simulate --dataset --config dataset-train
-# --panorama --width 384 --height 192 --noise 20 20 0 --towns 16 --out data/pano-train2 --seed
-# 12`), and every training panorama rolled by +-30 deg instead of +-12: the 16-hypothesis
-# heading search (22.5 deg apart) then hands the network a heading it was trained on not only
-# at the nearest hypothesis (at most 11.25 deg off) but at its two neighbours too (at most
-# 33.75 deg off), where stage 1's wrong picks were (docs/flownet.md).
+# The shipped panorama network (checkpoints/cpu-small-pano.pt): cpu-small for north-aligned
+# equirectangular panoramas (the synthetic towns' panorama mode, VIGOR-like), fine-tuned in one
+# cosine cycle (2e-4 -> 1e-5, 5 epochs of 160 steps) from the shipped pinhole weights
+# (checkpoints/cpu-small.pt: only the BEV projection differs, and it has no weights) on the
+# synthetic panorama set data/pano (checkpoints/README.md gives the commands). Sizes as
+# experiments/cpu-small-pano-stage1.yaml explains them: 384 x 192 ground, cpu-small's
+# satellite side, channels and 3 GRU iterations. Every training panorama is rolled by +-30 deg
+# (experiments/cpu-small-pano-stage2.yaml's finding): the 16-hypothesis heading search (22.5
+# deg apart) then hands the network a heading it has seen at the nearest hypothesis and at its
+# two neighbours. These weights have seen synthetic towns only.
+name: cpu-small-pano`, the name it was trained
+# under: the preset hash that `--resume` checks includes the name.
 name: cpu-small-pano
 model:
   camera_model: panorama
@@ -29,12 +31,12 @@ model:
   init_flow_from_correlation: true
 train:
   batch_size: 8
-  lr: 1.0e-4
-  lr_final: 5.0e-6
+  lr: 2.0e-4
+  lr_final: 1.0e-5
   beta1: 0.9
   beta2: 0.999
   weight_decay: 1.0e-4
-  epochs: 9
+  epochs: 5
   epoch_size: 1280
   train_iters: 3
   gamma: 0.8
@@ -51,7 +53,7 @@ train:
   augment_photometric: 0.2
   rotation_range_deg: 30.0
   noise_curriculum: [[0, 1.0]]
-  seed: 8
+  seed: 9
   num_workers: 0
   checkpoint_every_steps: 50
   val_every_epochs: 1

@@ -1,6 +1,11 @@
 # The paper's configuration (Song et al., NeurIPS 2023, KITTI): ground 1024x256, satellite
 # 512x512 at 0.1958 m/px (64x64 feature grid), 256 channels, 12 GRU iterations, Adam 2e-5,
-# 25 epochs, kappa 200 -> 20 and beta 1 -> 10 at epoch 15, alpha 100.
+# 25 epochs, kappa 200 -> 20 and beta 1 -> 10 at epoch 15, alpha 100. The network is the
+# authors' code block for block (their models_kitti.py, op_flow/, gen_BEV/): ResNet18 to
+# layer2 plus two BasicBlocks 128 -> 256; refine and context blocks of a 7x7 conv, six
+# residual blocks with InstanceNorm and a 1x1 conv; RAFT's update block (separable GRU,
+# motion encoder 324 -> 256 -> 192 and 2 -> 128 -> 64, flow head 256, confidence head
+# 128 -> 256 -> 64 -> 1). kitti-paper-text.yaml follows the paper's text instead.
 name: kitti
 model:
   ground_width_px: 1024
@@ -15,7 +20,14 @@ model:
   corr_levels: 4
   corr_radius: 4
   iters: 12
-  refine_res_blocks: 1
+  refine_block: raft
+  refine_res_blocks: 6
+  encoder_tail_blocks: 2
+  gru: sep1x5
+  motion_corr_dims: [256, 192]
+  motion_flow_dims: [128, 64]
+  flow_head_dim: 256
+  conf_head_dims: [256, 64]
   upsample_every_iter: true
   pose_from_full_res: true
 train:

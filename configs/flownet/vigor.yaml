@@ -9,7 +9,9 @@
 #   512 px = 64.5 m, Seattle's whole tile (the smallest), and VIGOR positives lie in the
 #   tile's central quarter (+-16 to +-19 m), well inside;
 # - 256 channels, 12 GRU iterations, Adam 2e-5 (as for KITTI); 40 epochs and batch 5 are
-#   their script's defaults; kappa/beta switch at epoch 15 as in the KITTI schedule.
+#   their script's defaults; kappa/beta switch at epoch 15 as in the KITTI schedule;
+# - the network's blocks are kitti.yaml's: their models_vigor.py builds the same ResNet18
+#   encoders and the same RAFT refine, context and update blocks as models_kitti.py.
 # Unknown orientation (rotation range 180 deg): `satfuse eval --orientation unknown`
 # (a search over --heading-hypotheses rolls of the panorama).
 name: vigor
@@ -27,7 +29,14 @@ model:
   corr_levels: 4
   corr_radius: 4
   iters: 12
-  refine_res_blocks: 1
+  refine_block: raft
+  refine_res_blocks: 6
+  encoder_tail_blocks: 2
+  gru: sep1x5
+  motion_corr_dims: [256, 192]
+  motion_flow_dims: [128, 64]
+  flow_head_dim: 256
+  conf_head_dims: [256, 64]
   upsample_every_iter: true
   pose_from_full_res: true
 train:

@@ -14,15 +14,18 @@ import sys
 
 from sequences.errors import SatfuseError
 
-from . import bench, data, demo, fusion, network
+from . import bag, bench, data, demo, export, fusion, maps, network
 
 #: the sub-commands in the order ``satfuse --help`` lists them
 REGISTRARS = (
     data.register,  # inspect, sensors, export-drive, simulate
+    bag.register,  # import-bag
     network.register,  # train, eval
     fusion.register,  # smooth, track, compare, crossview-stats, fit-noise
+    export.register,  # export
     network.register_localize,  # localize
     demo.register,  # demo
+    maps.register,  # map info, map cut
     bench.register,  # bench
 )
 

@@ -20,7 +20,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--only",
         nargs="*",
         default=None,
-        help="sections to run (network localize fusion rendering long)",
+        help="sections to run (network localize fusion rendering satmap loader bags long)",
+    )
+    p.add_argument(
+        "--device",
+        default="auto",
+        help="where the network sections run: auto (a GPU when torch sees one), cpu, cuda[:N]",
     )
     p.set_defaults(func=cmd_bench)
 
@@ -28,7 +33,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def cmd_bench(args) -> int:
     from fusion.bench import run_bench, write_bench  # its sections load torch and gtsam
 
-    result = run_bench(quick=args.quick, only=args.only, long=args.long)
+    result = run_bench(quick=args.quick, only=args.only, long=args.long, device=args.device)
     write_bench(args.out, result)
     for name, sec in result.items():
         if isinstance(sec, dict) and "status" in sec:

@@ -52,6 +52,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "export-drive",
         help="a Ford log or Oxford traversal split as a drive folder (ground truth, times)",
+        description="Write a Ford log or Oxford traversal split as a drive folder in the KITTI "
+        "raw layout (ground truth and times), which every command takes. To write a "
+        "trajectory for map viewers (GeoJSON, KML, GPX, CSV), see `satfuse export`.",
     )
     p.add_argument("--data", type=Path, required=True, help="Ford or Oxford data set folder")
     p.add_argument("--split", required=True, help="Ford log<N>-test|train, Oxford val|test1..3")

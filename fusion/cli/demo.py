@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from .network import add_device_args
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("demo", help="the embedded default, end to end")
@@ -13,6 +15,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--cache", type=Path, default=None, help="cache folder (default ~/.cache/satfuse)"
     )
+    add_device_args(p, precision=False)
     p.set_defaults(func=cmd_demo)
 
 
@@ -20,5 +23,5 @@ def cmd_demo(args) -> int:
     from fusion.demo import default_cache_dir, load_demo_config, run_demo
 
     cfg = load_demo_config(args.config)
-    run_demo(args.out, cfg, args.cache or default_cache_dir() / "demo")
+    run_demo(args.out, cfg, args.cache or default_cache_dir() / "demo", device=args.device)
     return 0

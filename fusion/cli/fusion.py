@@ -15,7 +15,8 @@ from pathlib import Path
 
 from sequences.errors import ConfigError
 
-from .network import add_refine_tta_args
+from .maps import add_satellite_args
+from .network import add_device_args, add_refine_tta_args
 
 
 def _common(p: argparse.ArgumentParser) -> None:
@@ -99,10 +100,19 @@ def register(sub: argparse._SubParsersAction) -> None:
         tta_help="--frontend network: 'mirror' averages each frame with its mirror image",
     )
     p.add_argument("--threads", type=int, default=None, help="torch threads (--frontend network)")
+    add_device_args(p)  # --frontend network
+    add_satellite_args(p, note="; --frontend network")
     p.set_defaults(func=cmd_track)
 
     p = sub.add_parser("compare", help="every method side by side: metrics.json, report.md, plots")
     _common(p)
+    p.add_argument(
+        "--export",
+        default=None,
+        metavar="F",
+        help="also write each TUM file of --out (every method, the truth) for map viewers: "
+        "geojson, kml, gpx, csv, comma-separated (as `satfuse export` does)",
+    )
     p.set_defaults(func=cmd_compare)
 
     p = sub.add_parser(
@@ -165,6 +175,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="cross-view correlation time: the AR(1) with the errors' integrated "
         "autocorrelation time (default), or the lag where it falls to 1/e",
     )
+    p.add_argument(
+        "--crossview-offset",
+        action="store_true",
+        help="also fit a slowly varying cross-view offset (the preset's crossview.bias, "
+        "enabled: docs/fusion.md)",
+    )
     p.add_argument("--out", type=Path, required=True, help="the preset YAML to write")
     p.set_defaults(func=cmd_fit_noise)
 
@@ -207,6 +223,12 @@ def cmd_track(args) -> int:
         raise ConfigError(
             "--checkpoint, --refine and --tta are for --frontend network (the network in the loop)"
         )
+    if args.device != "auto" or args.precision != "fp32":
+        raise ConfigError(
+            "--device and --precision are for --frontend network (it runs the network)"
+        )
+    if args.satellite is not None or args.zoom is not None:
+        raise ConfigError("--satellite and --zoom are for --frontend network (it cuts the patches)")
     warnings = track_drive(
         drive_inputs(args),
         args.out,
@@ -237,14 +259,24 @@ def _track_network(args) -> int:
         tta=args.tta,
         threads=args.threads,
         lags_s=args.lags,
+        device=args.device,
+        precision=args.precision,
+        satellite=args.satellite,
+        zoom=args.zoom,
     )
     return _print_warnings(warnings)
 
 
 def cmd_compare(args) -> int:
     from fusion.commands import compare_drive
+    from fusion.export import export_folder, parse_formats
 
-    return _print_warnings(compare_drive(drive_inputs(args), args.out))
+    formats = parse_formats(args.export) if args.export is not None else ()
+    warnings = compare_drive(drive_inputs(args), args.out)
+    if formats:
+        paths = export_folder(args.out, formats)
+        print(f"-> {len(paths)} files ({', '.join(formats)}) in {args.out}")
+    return _print_warnings(warnings)
 
 
 def cmd_crossview_stats(args) -> int:
@@ -280,6 +312,7 @@ def cmd_fit_noise(args) -> int:
         vo=args.vo,
         checkpoint=args.checkpoint,
         correlation=args.correlation,
+        crossview_offset=args.crossview_offset,
         command=shlex.join(["satfuse", *sys.argv[1:]]),
     )
     return 0

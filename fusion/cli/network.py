@@ -13,6 +13,8 @@ from pathlib import Path
 
 from sequences.errors import ConfigError
 
+from .maps import add_satellite_args
+
 
 def register(subparsers) -> None:
     p = subparsers.add_parser("train", help="train the dense-flow cross-view network")
@@ -38,6 +40,35 @@ def _int_at_least(lo: int):
     return parse
 
 
+def add_device_args(p: argparse.ArgumentParser, precision: bool = True) -> None:
+    """``--device`` (and ``--precision``) of every command that runs the network."""
+    p.add_argument(
+        "--device",
+        default="auto",
+        help="where the network runs: auto (a GPU when torch sees one, else the CPU), cpu, "
+        "cuda or cuda:N",
+    )
+    if precision:
+        p.add_argument(
+            "--precision",
+            default="fp32",
+            choices=["fp32", "bf16", "fp16"],
+            help="arithmetic of the network's layers (autocast; the correlation and the pose "
+            "solve stay float32/float64): bf16 on recent GPUs or CPUs, fp16 on GPUs only",
+        )
+
+
+def _bool_flag(p: argparse.ArgumentParser, name: str, what: str) -> None:
+    """``--NAME`` / ``--no-NAME`` (default: the config's)."""
+    p.add_argument(
+        f"--{name}",
+        dest=name.replace("-", "_"),
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help=f"{what} (default: the config's)",
+    )
+
+
 def add_train_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", required=True, help="preset name (configs/flownet/) or YAML path")
     p.add_argument(
@@ -52,6 +83,18 @@ def add_train_args(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--init", default=None, help="start from the weights of this checkpoint")
     p.add_argument(
+        "--train-split",
+        default="train",
+        help="split trained on: train (satfuse, KITTI, Oxford; VIGOR cross-area), "
+        "same-train (VIGOR same-area), log<N>-train (Ford)",
+    )
+    p.add_argument(
+        "--val-split",
+        default="val",
+        help="split validated on after each epoch (best.pt): val, same-val (VIGOR); '' for "
+        "none (Ford has no val split)",
+    )
+    p.add_argument(
         "--time-limit-min",
         type=float,
         default=None,
@@ -59,7 +102,32 @@ def add_train_args(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--max-steps", type=int, default=None, help="at most this many more steps")
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
+    add_device_args(p)
+    p.add_argument(
+        "--workers",
+        type=_int_at_least(0),
+        default=None,
+        help="data-loader processes preparing batches (default: the config's num_workers)",
+    )
+    p.add_argument(
+        "--prefetch-factor",
+        type=_int_at_least(1),
+        default=None,
+        help="batches each worker keeps ready (default: the config's)",
+    )
+    _bool_flag(p, "pin-memory", "pinned host memory for asynchronous copies to the GPU")
+    _bool_flag(p, "persistent-workers", "keep the loader's processes between passes")
     p.add_argument("--no-progress", action="store_true")
+
+
+def loader_overrides(args) -> dict:
+    """The data-loader fields ``satfuse train``'s flags set (None: the config's)."""
+    return {
+        "num_workers": args.workers,
+        "prefetch_factor": args.prefetch_factor,
+        "pin_memory": args.pin_memory,
+        "persistent_workers": args.persistent_workers,
+    }
 
 
 def run_train(args) -> int:
@@ -77,13 +145,23 @@ def run_train(args) -> int:
         max_steps=args.max_steps,
         threads=args.threads,
         progress=not args.no_progress,
+        device=args.device,
+        precision=args.precision,
+        loader=loader_overrides(args),
+        train_split=args.train_split,
+        val_split=args.val_split or None,
     )
     print(json.dumps(summary, indent=2, default=str))
     return 0
 
 
 def add_eval_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--checkpoint", default=None, help="trained weights (method 'network')")
+    p.add_argument(
+        "--checkpoint",
+        default=None,
+        help="trained weights (method 'network'; default: the shipped weights for the data "
+        "set's camera, checkpoints/cpu-small.pt or cpu-small-pano.pt)",
+    )
     p.add_argument("--config", default=None, help="sizes for method 'ipm-ncc' (default cpu-small)")
     p.add_argument(
         "--refine",
@@ -181,6 +259,7 @@ def add_eval_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", default=None, help="folder for metrics.json, per-frame CSV and figures")
     p.add_argument("--threads", type=int, default=None)
     p.add_argument("--batch-size", type=int, default=4)
+    add_device_args(p)
 
 
 def eval_options(args):
@@ -207,9 +286,17 @@ def orientation_of(args) -> str:
 
 
 def run_eval(args) -> int:
+    import torch
+
+    if args.method == "network" and not args.checkpoint and args.data.split(":")[0] != "synthetic":
+        # No weights named: the shipped ones for the data set's camera (pinhole or panorama).
+        from flownet.checkpoint import shipped_checkpoint
+        from sequences.datasets.layout import dataset_camera_model
+
+        args.checkpoint = str(shipped_checkpoint(dataset_camera_model(args.data)))
+        print(f"eval: --checkpoint {args.checkpoint} (shipped weights)", file=sys.stderr)
     if args.method == "network" and not args.checkpoint:
         raise ConfigError("eval: --checkpoint is required for method 'network'")
-    import torch
 
     from flownet.eval_checkpoint import evaluate_checkpoint, evaluate_ipm_ncc
 
@@ -237,6 +324,8 @@ def run_eval(args) -> int:
             inference_ablation=tuple(args.inference_ablation),
             tta=args.tta,
             crossview_drive=args.crossview_drive,
+            device=args.device,
+            precision=args.precision,
         )
     runs = result.get("runs") or {}
     tables = {k: r["table"] for k, r in runs.items()} if len(runs) > 1 else result["table"]
@@ -278,6 +367,8 @@ def register_localize(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--batch-size", type=int, default=8)
     p.add_argument("--threads", type=int, default=None)
+    add_device_args(p)
+    add_satellite_args(p)
     p.set_defaults(func=cmd_localize)
 
 
@@ -296,6 +387,10 @@ def cmd_localize(args) -> int:
         threads=args.threads,
         refine=args.refine,
         tta=args.tta,
+        device=args.device,
+        precision=args.precision,
+        satellite=args.satellite,
+        zoom=args.zoom,
     )
     print(f"prior          {res.prior_description}")
     print(

@@ -31,6 +31,7 @@ from .common import (
     per_axis_dict,
     round_sig,
 )
+from .crossview_bias import fit_offset
 
 
 def _solve_scale(e2: np.ndarray, c: np.ndarray, floor: float) -> float:
@@ -48,12 +49,15 @@ def _solve_scale(e2: np.ndarray, c: np.ndarray, floor: float) -> float:
 
 
 def fit_crossview(
-    drives: list[Drive], base: FusionConfig, correlation: str = "integrated"
+    drives: list[Drive], base: FusionConfig, correlation: str = "integrated", offset: bool = False
 ) -> tuple[dict, dict]:
-    """Cross-view figures: ``(updates of the crossview block, figures)``."""
+    """Cross-view figures: ``(updates of the crossview block, figures)``. With ``offset``,
+    the claim scale and correlation time come from the two-part fit with a slowly varying
+    offset (:func:`fusion.noise_fit.crossview_bias.fit_offset`), which also gives
+    ``crossview.bias``; gross failures and the kernel threshold are found as without it."""
     c = base.crossview
     floor = np.array([c.min_sigma_m, c.min_sigma_m, c.min_sigma_yaw_rad]) ** 2
-    e_body, e_world, raw_world, raw_body, yaw_row, owner = [], [], [], [], [], []
+    e_body, e_world, raw_world, raw_body, yaw_row, owner, t_row = [], [], [], [], [], [], []
     dt0 = None
     for k, d in enumerate(drives):
         m = d.m
@@ -76,9 +80,10 @@ def fit_crossview(
         raw_body.append(cov_world_to_body(raw, t[:, 2]))
         yaw_row.append(m.cv_pose[:, 2])
         owner.append(np.full(m.cv_frame.size, k))
+        t_row.append(m.t_s[m.cv_frame])
     e_body, e_world = np.concatenate(e_body), np.concatenate(e_world)
     raw_world, raw_body = np.concatenate(raw_world), np.concatenate(raw_body)
-    yaw_row, owner = np.concatenate(yaw_row), np.concatenate(owner)
+    yaw_row, owner, t_row = np.concatenate(yaw_row), np.concatenate(owner), np.concatenate(t_row)
     e2 = e_body**2
     diag = np.diagonal(raw_body, axis1=1, axis2=2)
 
@@ -169,6 +174,9 @@ def fit_crossview(
         "error_correlation_s": per_axis_dict(tau),
         "kernel_threshold": threshold,
     }
+    if offset:
+        off_update, off_fig = fit_offset(e_body[core], diag[core], floor, t_row[core], owner[core])
+        update.update(off_update)
     figures = {
         "drives": len(drives),
         "rows": int(e2.shape[0]),
@@ -215,4 +223,6 @@ def fit_crossview(
         "position_error_median_m": float(np.median(size_m)),
         "per_drive": per_drive,
     }
+    if offset:
+        figures["offset"] = off_fig
     return update, figures

@@ -28,6 +28,7 @@ def fit_noise(
     date_utc: str | None = None,
     windows_frames: Sequence[int] = ODOMETRY_WINDOWS,
     correlation: str = "integrated",
+    crossview_offset: bool = False,
 ) -> tuple[FusionConfig, dict]:
     """Fit every sensor figure of a fusion preset on ``drives`` (with ground truth; the
     cross-view rows in their crossview.csv), keeping ``base``'s other settings.
@@ -38,6 +39,10 @@ def fit_noise(
     :class:`InputError` naming the drive (no ground truth, no cross-view rows, rows with a
     covariance that is not positive definite, too few rows for a correlation time) or
     :class:`ConfigError`; nothing is written here (:func:`write_preset`).
+
+    ``crossview_offset``: fit the cross-view errors as a claim-scaled part plus a slowly
+    varying offset and write ``crossview.bias`` (enabled) with the scale and correlation
+    times of that fit (:mod:`fusion.noise_fit.crossview_bias`).
     """
     sources = [d if isinstance(d, DriveSource) else DriveSource(Path(d)) for d in drives]
     if not sources:
@@ -48,7 +53,7 @@ def fit_noise(
             raise InputError(checkpoint, "checkpoint does not exist")
         sha = file_sha256(checkpoint)
     loaded = load_drives(sources, base)
-    cv_update, cv_fig = fit_crossview(loaded, base, correlation)
+    cv_update, cv_fig = fit_crossview(loaded, base, correlation, crossview_offset)
     gps_update, gps_fig = fit_gps(loaded, base)
     odo_update, odo_fig = fit_odometry(loaded, base, windows_frames)
 

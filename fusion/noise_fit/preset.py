@@ -109,6 +109,11 @@ def summary_lines(cfg: FusionConfig, figures: dict) -> list[str]:
         f"crossview  kernel_threshold     {c.kernel_threshold:.4g}   gross failures "
         f"{fail['share']:.1%}" + (f" (median {med:.3g} m)" if med is not None else ""),
     ]
+    if c.bias.enabled:
+        out.append(
+            f"crossview  offset sigma         {ax(c.bias.sigma_body())}   tau_s "
+            f"{ax(c.bias.tau_s_body())}"
+        )
     if "total_sigma_m" in gf:
         out.append(
             f"gps        sigma total {gf['total_sigma_m']['value']:.3g} m (sigma_scale "

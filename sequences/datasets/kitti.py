@@ -26,6 +26,7 @@ from ..highlyaccurate import (
 from ..kitti_raw import KittiDrive, open_drive
 from ..patches import cut_patch, prepare_ground, pyramid_level
 from ..satmap import HIGHLYACCURATE_CAMERA_GPS_SHIFT_M, GeoRef, highlyaccurate_m_per_px, read_georef
+from ..satsource import SatelliteSource
 from .items import (
     KITTI_CAMERA_HEIGHT_M,
     PriorKnobs,
@@ -63,6 +64,9 @@ class CrossViewDataset(PriorKnobs, Dataset):
             (validation during a curriculum); off by default, so the rows mean what they say.
         mosaic_cache: town mosaics kept in memory per process (a 500 m town at 0.2 m/px
             is 19 MB; shuffled training touches every town).
+        satellite: a :class:`~sequences.satsource.SatelliteSource` (e.g. ``open_map`` of a
+            GeoTIFF or an XYZ tile folder) to cut the patches from instead of the town
+            mosaics or the KITTI tiles; a frame whose patch it declines is an InputError.
 
     Item (dict): ``ground`` float32 (3, Hg, Wg) in [0, 1]; ``K`` float32 (3, 3);
     ``camera_height_m`` float32 (); ``satellite`` float32 (3, S, S) in [0, 1]; ``m_per_px``
@@ -85,8 +89,10 @@ class CrossViewDataset(PriorKnobs, Dataset):
         mosaic_cache: int = 16,
         scale_fixed_noise: bool = False,
         rotation_range_deg: float = 0.0,
+        satellite: SatelliteSource | None = None,
     ):
         self.root = Path(root)
+        self.satellite = satellite
         self.split = split
         self.ground_size_wh = (int(ground_size_wh[0]), int(ground_size_wh[1]))
         self.sat_size_px = int(sat_size_px)
@@ -205,15 +211,17 @@ class CrossViewDataset(PriorKnobs, Dataset):
             self._mosaics.popitem(last=False)
         return self._mosaics[town]
 
-    def _kitti_tile(self, row: SplitRow, info: _DriveInfo) -> tuple[np.ndarray, GeoRef, np.ndarray]:
-        """Tile, its georef (datum = this frame's OXTS fix) and T_w_cam in that frame."""
-        path = self.root / "satmap" / row.relpath
-        img = imread_rgb(path)
+    def _kitti_tile(self, row: SplitRow, info: _DriveInfo, read: bool = True):
+        """Tile and its georef (datum = this frame's OXTS fix; None, None unless ``read``),
+        the datum, and T_w_cam in that frame."""
         o = info.drive.oxts.values[row.frame]
         datum = Datum(float(o[0]), float(o[1]), float(o[2]))
-        g = tile_georef(img, highlyaccurate_m_per_px(), datum)
         T_w_veh = np.array([0.0, 0.0, float(o[5])])  # at the fix, local ENU = datum ENU
-        return img, g, compose(T_w_veh, np.array([self.mount[0], self.mount[1], 0.0]))
+        T_w_cam = compose(T_w_veh, np.array([self.mount[0], self.mount[1], 0.0]))
+        if not read:
+            return None, None, datum, T_w_cam
+        img = imread_rgb(self.root / "satmap" / row.relpath)
+        return img, tile_georef(img, highlyaccurate_m_per_px(), datum), datum, T_w_cam
 
     def noise_frac(self, index: int) -> np.ndarray:
         row = self.rows[index]
@@ -225,22 +233,34 @@ class CrossViewDataset(PriorKnobs, Dataset):
 
     # ------------------------------------------------------------------ item
     def _frame(self, index: int):
-        """Frame ``index``'s row, drive, satellite raster with its georeference, and T_w_cam."""
+        """Frame ``index``'s row, drive, satellite raster with its georeference (None, None
+        where ``satellite`` cuts the patches), the datum of T_w_cam, and T_w_cam."""
         if not 0 <= index < len(self.rows):
             raise IndexError(index)
         row = self.rows[index]
         info = self._drive(row)
         if self.layout == "synthetic":
-            img, g = self._town_mosaic(info.town)
-            return row, info, img, g, info.T_w_cam[row.frame]
-        img, g, T_w_cam = self._kitti_tile(row, info)
-        return row, info, img, g, T_w_cam
+            datum = Datum(**self.meta["towns"][info.town]["datum"])
+            img, g = (None, None) if self.satellite is not None else self._town_mosaic(info.town)
+            return row, info, img, g, datum, info.T_w_cam[row.frame]
+        return (row, info, *self._kitti_tile(row, info, read=self.satellite is None))
+
+    def _patch(self, row: SplitRow, img, g, datum: Datum, T_w, partial: bool = False):
+        """The patch around ``T_w`` (ENU about ``datum``): from the raster, or ``satellite``."""
+        if self.satellite is None:
+            return cut_patch(img, g, T_w, self.sat_size_px, self.m_per_px)
+        p = self.satellite.patch(
+            row.frame, T_w, datum, self.sat_size_px, self.m_per_px, partial=partial
+        )
+        if isinstance(p, str):
+            raise InputError(self.split_path, f"{row.date}/{row.drive} frame {row.frame}: {p}")
+        return p.image
 
     def __getitem__(self, index: int) -> dict:
-        row, info, img, g, T_w_cam = self._frame(index)
+        row, info, img, g, datum, T_w_cam = self._frame(index)
         frac = self.noise_frac(index)
         T_w_prior = prior_from_noise(T_w_cam, frac, self.noise)
-        sat = cut_patch(img, g, T_w_prior, self.sat_size_px, self.m_per_px)
+        sat = self._patch(row, img, g, datum, T_w_prior)
         if self.camera_model == "panorama":
             fixed = row.noise is not None
             rot = draw_rotation_deg(
@@ -274,7 +294,7 @@ class CrossViewDataset(PriorKnobs, Dataset):
         """Frame ``index``'s patch (this data set's size and resolution) re-cut around a pose
         given in the frame of its prior, ``T_prior_centre`` (forward m, left m, yaw rad): the
         input of a refinement stage centred on a first estimate. ``(3, S, S)`` in [0, 1]."""
-        _, _, img, g, T_w_cam = self._frame(index)
+        row, _, img, g, datum, T_w_cam = self._frame(index)
         T_w_prior = prior_from_noise(T_w_cam, self.noise_frac(index), self.noise)
         T_w_centre = compose(T_w_prior, np.asarray(T_prior_centre, float))
-        return to_chw(cut_patch(img, g, T_w_centre, self.sat_size_px, self.m_per_px))
+        return to_chw(self._patch(row, img, g, datum, T_w_centre, partial=True))

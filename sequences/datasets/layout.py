@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 from ..errors import InputError
 
-__all__ = ["dataset_layout", "parse_split"]
+__all__ = ["dataset_camera_model", "dataset_layout", "parse_split"]
 
 
 def dataset_layout(root: str | Path) -> str:
@@ -30,6 +31,21 @@ def dataset_layout(root: str | Path) -> str:
         "not a known data set: expected dataset.json (satfuse), satmap/ (KITTI), "
         "splits__corrected/ (VIGOR), Calibration-V2/ (Ford) or satellite_map_new.png (Oxford)",
     )
+
+
+def dataset_camera_model(root: str | Path) -> str:
+    """``pinhole`` | ``panorama``: the ground camera of the data set in ``root`` (VIGOR:
+    panoramas; satfuse's own sets: their ``dataset.json``; KITTI, Ford, Oxford: pinhole)."""
+    layout = dataset_layout(root)
+    if layout == "vigor":
+        return "panorama"
+    meta = Path(root) / "dataset.json"
+    if layout == "synthetic" and meta.is_file():
+        try:
+            return str(json.loads(meta.read_text()).get("camera_model", "pinhole"))
+        except (OSError, ValueError) as exc:
+            raise InputError(meta, f"unreadable data set description ({exc})") from exc
+    return "pinhole"
 
 
 def parse_split(layout: str, split: str) -> dict:

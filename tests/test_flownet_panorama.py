@@ -316,3 +316,28 @@ def test_paper_tables_have_the_papers_columns():
     assert vals.split("|")[1].strip() == f"{_row(1)['location_mean_m']:.2f}"
     with pytest.raises(ValueError, match="no paper table"):
         format_paper_table("cityscapes", {})
+
+
+@pytest.mark.slow
+def test_eval_on_a_vigor_folder_runs_the_shipped_panorama_weights(tmp_path, capsys):
+    """``satfuse eval --data VIGOR_ROOT --split same-test`` without ``--checkpoint``: the
+    shipped panorama weights are found for the panorama data set and run on it."""
+    import cv2
+
+    from flownet.checkpoint import shipped_checkpoint
+    from fusion.cli import main
+    from sequences.datasets.layout import dataset_camera_model
+    from tests.test_dataset_readers import _write_vigor
+
+    root = _write_vigor(tmp_path / "VIGOR")
+    rng = np.random.default_rng(0)
+    for p in root.rglob("*.png"):  # images of the layout's real sizes (1:2 panoramas, 640 px tiles)
+        shape = (32, 64, 3) if "panorama" in p.parts else (640, 640, 3)
+        cv2.imwrite(str(p), rng.integers(0, 255, shape, dtype=np.uint8))
+    assert dataset_camera_model(root) == "panorama"
+    rc = main(["eval", "--data", str(root), "--split", "same-test", "--limit", "2",
+               "--calibrate-on", "", "--batch-size", "2", "--threads", "1"])  # fmt: skip
+    out = capsys.readouterr()
+    assert rc == 0
+    assert str(shipped_checkpoint("panorama")) in out.err
+    assert "same-test aligned" in out.out  # the paper's Table 3 row

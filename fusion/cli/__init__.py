@@ -10,6 +10,7 @@ status 2.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
 from sequences.errors import SatfuseError
@@ -52,3 +53,8 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"satfuse {args.command}: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # The reader went away (``satfuse ... | head``): no traceback, and none at exit when
+        # Python flushes stdout again (the recipe of the signal module's documentation).
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141

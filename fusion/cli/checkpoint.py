@@ -9,7 +9,7 @@ import json
 import sys
 from pathlib import Path
 
-from sequences.errors import SatfuseError
+from sequences.errors import InputError, SatfuseError
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -29,7 +29,10 @@ def main(argv: list[str] | None = None) -> int:
     try:
         calib = None
         if args.metrics_json:
-            calib = json.loads(Path(args.metrics_json).read_text()).get("calibration")
+            try:
+                calib = json.loads(Path(args.metrics_json).read_text()).get("calibration")
+            except (OSError, ValueError) as exc:
+                raise InputError(args.metrics_json, f"cannot read the eval JSON ({exc})") from exc
         n = export_checkpoint(args.src, args.dst, calib)
     except SatfuseError as exc:
         print(f"checkpoint {args.cmd}: error: {exc}", file=sys.stderr)

@@ -110,31 +110,35 @@ def grad_scaler(device: torch.device, precision: str) -> torch.amp.GradScaler:
     return torch.amp.GradScaler(device.type, enabled=precision == "fp16")
 
 
+def _map_tensors(value, fn):
+    """``fn`` applied to every tensor of ``value`` (also inside dicts, lists and tuples)."""
+    if isinstance(value, torch.Tensor):
+        return fn(value)
+    if isinstance(value, dict):
+        return {k: _map_tensors(v, fn) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return type(value)(_map_tensors(v, fn) for v in value)
+    return value
+
+
 def move(value, device: torch.device, non_blocking: bool = True):
     """Tensors (also inside dicts, lists and tuples) on ``device``; other values unchanged.
     Copies to a GPU are ``non_blocking``: they overlap with its work where the source memory
     is pinned (a copy back to the CPU must wait for the GPU, so it blocks)."""
-    if isinstance(value, torch.Tensor):
-        return value.to(device, non_blocking=non_blocking and device.type == "cuda")
-    if isinstance(value, dict):
-        return {k: move(v, device, non_blocking) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return type(value)(move(v, device, non_blocking) for v in value)
-    return value
+    asynchronous = non_blocking and device.type == "cuda"
+    return _map_tensors(value, lambda t: t.to(device, non_blocking=asynchronous))
 
 
 def widen(value, device: torch.device | None = None):
     """Tensors (also inside dicts, lists and tuples) in float32 where autocast made them
     bfloat16 or float16 (a loss, numpy: neither takes them), and on ``device`` if given."""
-    if isinstance(value, torch.Tensor):
-        if value.dtype in (torch.bfloat16, torch.float16):
-            value = value.float()
-        return value if device is None else value.to(device)
-    if isinstance(value, dict):
-        return {k: widen(v, device) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return type(value)(widen(v, device) for v in value)
-    return value
+
+    def one(t: torch.Tensor) -> torch.Tensor:
+        if t.dtype in (torch.bfloat16, torch.float16):
+            t = t.float()
+        return t if device is None else t.to(device)
+
+    return _map_tensors(value, one)
 
 
 class OnDevice(nn.Module):

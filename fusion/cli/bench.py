@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from .network import add_device_args
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("bench", help="speed and memory figures as one JSON")
@@ -22,11 +24,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=None,
         help="sections to run (network localize fusion rendering satmap loader bags long)",
     )
-    p.add_argument(
-        "--device",
-        default="auto",
-        help="where the network sections run: auto (a GPU when torch sees one), cpu, cuda[:N]",
-    )
+    add_device_args(p, precision=False)  # the network sections'
     p.set_defaults(func=cmd_bench)
 
 

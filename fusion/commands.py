@@ -372,12 +372,15 @@ def fit_noise_preset(
     checkpoint: Path | None = None,
     correlation: str = "integrated",
     crossview_offset: bool = False,
+    claim_model: str = "power",
+    error_model: str | None = None,
     command: str = "",
     log: Log = print,
 ) -> Path:
     """Fit the sensor figures of a fusion preset on drives with ground truth
     (:func:`fusion.noise_fit.fit_noise`; ``crossview_offset``: the slowly varying cross-view
-    offset too), log them, write the preset ``out`` (named ``name``,
+    offset too; ``claim_model``: how the covariance follows the claim; ``error_model``: the
+    preset's ``crossview.error_model``, default the base's), log them, write the preset ``out`` (named ``name``,
     default ``out``'s stem) with its provenance (``command``: the command line that made it).
     Nothing is written when an input is refused."""
     n = len(drives)
@@ -402,6 +405,8 @@ def fit_noise_preset(
         checkpoint=checkpoint,
         correlation=correlation,
         crossview_offset=crossview_offset,
+        claim_model=claim_model,
+        error_model=error_model,
         command=command,
     )
     for line in summary_lines(cfg, figures):

@@ -40,6 +40,15 @@ class AxisScale(_PerAxis):
     yaw: float = Field(gt=0.0)
 
 
+class AxisPower(_PerAxis):
+    """A power per axis of a cross-view error's claimed variance, from 0 (the claim is not
+    used: one variance for every row) to 1 (the variance proportional to the claim)."""
+
+    longitudinal: float = Field(ge=0.0, le=1.0)
+    lateral: float = Field(ge=0.0, le=1.0)
+    yaw: float = Field(ge=0.0, le=1.0)
+
+
 class AxisSeconds(_PerAxis):
     """A time (s, >= 0) per axis of a cross-view error."""
 
@@ -48,7 +57,7 @@ class AxisSeconds(_PerAxis):
     yaw: float = Field(ge=0.0)
 
 
-def per_axis(value: float | AxisScale | AxisSeconds) -> np.ndarray:
+def per_axis(value: float | AxisScale | AxisPower | AxisSeconds) -> np.ndarray:
     """A scalar or per-axis figure as ``(3,)`` (longitudinal, lateral, yaw)."""
     if isinstance(value, _PerAxis):
         return value.body()
@@ -89,6 +98,15 @@ class CrossviewConfig(StrictModel):
     #: of the row (``{longitudinal, lateral, yaw}``; the covariance is turned into that
     #: frame, its rows and columns scaled by the square roots, and turned back).
     cov_scale: Annotated[float, Field(gt=0.0)] | AxisScale = 1.0
+    #: How far each axis's variance follows the claim: the graph's variance of axis a is
+    #: ``cov_scale_a * C_a ** cov_power_a`` (``C_a`` the claimed variance in m^2 or rad^2,
+    #: so with a power below 1 ``cov_scale`` has the unit (m^2)^(1 - p)). 1: proportional
+    #: to the claim (the plain scale); 0: one variance for every row (a claim that says
+    #: nothing of that axis's error).
+    cov_power: Annotated[float, Field(ge=0.0, le=1.0)] | AxisPower = 1.0
+    #: Multiplies the claim's correlation coefficients between the axes (1: the claimed
+    #: shape; 0: independent axes).
+    claim_correlation: float = Field(1.0, ge=0.0, le=1.0)
     min_score: float = Field(0.0, ge=0.0, le=1.0)  # rows scored below are left out
     #: Correlation time of the front end's errors between neighbouring frames (s): frames
     #: that err alike are not independent evidence. One time, or one per axis in the
@@ -122,6 +140,10 @@ class CrossviewConfig(StrictModel):
     def cov_scale_body(self) -> np.ndarray:
         """``cov_scale`` per axis (longitudinal, lateral, yaw)."""
         return per_axis(self.cov_scale)
+
+    def cov_power_body(self) -> np.ndarray:
+        """``cov_power`` per axis (longitudinal, lateral, yaw)."""
+        return per_axis(self.cov_power)
 
     def correlation_s_body(self) -> np.ndarray:
         """``error_correlation_s`` per axis (longitudinal, lateral, yaw)."""

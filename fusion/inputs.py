@@ -329,15 +329,32 @@ def gps_measurements(
 
 def crossview_graph_cov(cov_world: np.ndarray, cfg: FusionConfig, yaw_rad) -> np.ndarray:
     """The covariance ``(..., 3, 3)`` (world frame) a cross-view result gets on its way into
-    a graph: the configured scale, per axis in the vehicle frame of the row's heading
-    ``yaw_rad`` (...,), and a floor, so a file row and a live network result weigh alike."""
+    a graph: per axis in the vehicle frame of the row's heading ``yaw_rad`` (...,), the
+    variance ``cov_scale * claimed ** cov_power`` with the claim's correlation coefficients
+    times ``claim_correlation``, and a floor, so a file row and a live network result weigh
+    alike."""
     c = cfg.crossview
     floor = np.array([c.min_sigma_m, c.min_sigma_m, c.min_sigma_yaw_rad]) ** 2
     cov = np.asarray(cov_world, dtype=float)
-    s = c.cov_scale_body()
-    if np.all(s == s[0]):
-        return cov * s[0] + np.diag(floor)
-    return inflate_vehicle_axes(cov, yaw_rad, s) + np.diag(floor)
+    s, p = c.cov_scale_body(), c.cov_power_body()
+    if np.all(p == 1.0) and c.claim_correlation == 1.0:
+        if np.all(s == s[0]):
+            return cov * s[0] + np.diag(floor)
+        return inflate_vehicle_axes(cov, yaw_rad, s) + np.diag(floor)
+    R = np.zeros(np.shape(yaw_rad) + (3, 3))
+    R[..., :2, :2] = rot2(np.asarray(yaw_rad, dtype=float))
+    R[..., 2, 2] = 1.0
+    body = np.swapaxes(R, -1, -2) @ cov @ R
+    var = np.maximum(np.diagonal(body, axis1=-2, axis2=-1), 0.0)  # (..., 3)
+    sd_claim = np.sqrt(var)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rho = body / (sd_claim[..., :, None] * sd_claim[..., None, :])
+    rho = np.where(np.isfinite(rho), rho * c.claim_correlation, 0.0)
+    idx = np.arange(3)
+    rho[..., idx, idx] = 1.0
+    sd = np.sqrt(s * var**p)
+    model = rho * sd[..., :, None] * sd[..., None, :]
+    return R @ model @ np.swapaxes(R, -1, -2) + np.diag(floor)
 
 
 def inflate_vehicle_axes(cov_world: np.ndarray, yaw_rad, var_factors) -> np.ndarray:

@@ -1,15 +1,23 @@
 # Fusion preset 'network': its sensor noise models fitted by `satfuse fit-noise` on 7 drive(s) with ground truth; every other setting from the preset 'default'.
-# Made by: satfuse fit-noise --drive data/ds10k/raw_data/2026_05_04/2026_05_04_drive_0003_sync data/ds10k/raw_data/2026_05_05/2026_05_05_drive_0003_sync data/ds10k/raw_data/2026_05_06/2026_05_06_drive_0003_sync data/ds10k/raw_data/2026_05_07/2026_05_07_drive_0003_sync data/ds10k/raw_data/2026_05_08/2026_05_08_drive_0003_sync data/ds10k/raw_data/2026_05_09/2026_05_09_drive_0003_sync data/ds10k/raw_data/2026_05_10/2026_05_10_drive_0003_sync --sidecars data/ds10k/side/2026_05_04_drive_0003_sync data/ds10k/side/2026_05_05_drive_0003_sync data/ds10k/side/2026_05_06_drive_0003_sync data/ds10k/side/2026_05_07_drive_0003_sync data/ds10k/side/2026_05_08_drive_0003_sync data/ds10k/side/2026_05_09_drive_0003_sync data/ds10k/side/2026_05_10_drive_0003_sync --base default --name network --checkpoint checkpoints/cpu-small.pt --out configs/fusion/network.yaml
-# On 2026-12-17T08:09:47Z, satfuse 0.2.0.
+# Made by: satfuse fit-noise --drive data/ds10k/raw_data/2026_05_04/2026_05_04_drive_0003_sync data/ds10k/raw_data/2026_05_05/2026_05_05_drive_0003_sync data/ds10k/raw_data/2026_05_06/2026_05_06_drive_0003_sync data/ds10k/raw_data/2026_05_07/2026_05_07_drive_0003_sync data/ds10k/raw_data/2026_05_08/2026_05_08_drive_0003_sync data/ds10k/raw_data/2026_05_09/2026_05_09_drive_0003_sync data/ds10k/raw_data/2026_05_10/2026_05_10_drive_0003_sync --sidecars data/ds10k/side/2026_05_04_drive_0003_sync data/ds10k/side/2026_05_05_drive_0003_sync data/ds10k/side/2026_05_06_drive_0003_sync data/ds10k/side/2026_05_07_drive_0003_sync data/ds10k/side/2026_05_08_drive_0003_sync data/ds10k/side/2026_05_09_drive_0003_sync data/ds10k/side/2026_05_10_drive_0003_sync --base default --name network --checkpoint checkpoints/cpu-small.pt --error-model ar1_chain --out configs/fusion/network.yaml
+# On 2026-12-18T17:23:34Z, satfuse 0.4.0.
 # Do not edit by hand: re-run the command (provenance.figures holds the measurements behind each number).
 name: network
 crossview:
   kernel: cauchy
-  kernel_threshold: 3.768
-  cov_scale: {longitudinal: 0.5866, lateral: 0.03996, yaw: 0.04591}
+  kernel_threshold: 3.155
+  cov_scale: {longitudinal: 0.9858, lateral: 0.3848, yaw: 0.0006261}
+  cov_power: {longitudinal: 0.65, lateral: 0.0, yaw: 0.0}
+  claim_correlation: 0.7
   min_score: 0.0
-  error_correlation_s: {longitudinal: 1.442, lateral: 2.041, yaw: 1.149}
-  error_model: inflate
+  error_correlation_s: {longitudinal: 1.54, lateral: 2.087, yaw: 1.871}
+  error_model: ar1_chain
+  bias:
+    enabled: false
+    sigma_long_m: 1.0
+    sigma_lat_m: 0.5
+    sigma_yaw_rad: 0.02
+    tau_s: 10.0
   frame_match_max_dt_s: 0.02
   min_sigma_m: 0.05
   min_sigma_yaw_rad: 0.002
@@ -84,9 +92,10 @@ provenance:
     data/ds10k/raw_data/2026_05_10/2026_05_10_drive_0003_sync --sidecars data/ds10k/side/2026_05_04_drive_0003_sync
     data/ds10k/side/2026_05_05_drive_0003_sync data/ds10k/side/2026_05_06_drive_0003_sync data/ds10k/side/2026_05_07_drive_0003_sync
     data/ds10k/side/2026_05_08_drive_0003_sync data/ds10k/side/2026_05_09_drive_0003_sync data/ds10k/side/2026_05_10_drive_0003_sync
-    --base default --name network --checkpoint checkpoints/cpu-small.pt --out configs/fusion/network.yaml
-  date_utc: '2026-12-17T08:09:47Z'
-  satfuse_version: 0.2.0
+    --base default --name network --checkpoint checkpoints/cpu-small.pt --error-model ar1_chain --out
+    configs/fusion/network.yaml
+  date_utc: '2026-12-18T17:23:34Z'
+  satfuse_version: 0.4.0
   base: default
   checkpoint: checkpoints/cpu-small.pt
   checkpoint_sha256: fdb31e325169e85da9584ae1cd18e507e29ebd887b19ac74f04e954af2ff03e7
@@ -153,63 +162,80 @@ provenance:
       drives: 7
       rows: 821
       cov_scale:
-        value: {longitudinal: 0.5866, lateral: 0.03996, yaw: 0.04591}
-        rule: 'per axis (vehicle frame of the true pose): s = mean(e^2 / C), C the claimed variance, over
-          the rows that are not gross failures; those found with the core (s with median(e^2 / (s C +
-          floor)) = 0.454936, chi-square 1 dof median), iterated until the set settles'
-        core: {longitudinal: 0.2829, lateral: 0.006332, yaw: 0.006579}
-        all_rows_core: {longitudinal: 0.2985, lateral: 0.006844, yaw: 0.006902}
-        iterations: 4
+        value: {longitudinal: 0.9858, lateral: 0.3848, yaw: 0.0006261}
+        rule: 'per axis (vehicle frame of the true pose): s = mean(e^2 / C^p), C the claimed variance
+          and p cov_power, over the rows that are not gross failures; those found with the core (s with
+          median(e^2 / (s C^p + floor)) = 0.454936, chi-square 1 dof median), iterated until the set settles'
+        core: {longitudinal: 0.681, lateral: 0.3404, yaw: 0.0003432}
+        all_rows_core: {longitudinal: 0.2983, lateral: 0.006847, yaw: 0.006902}
+        iterations: 3
+      cov_power:
+        value: {longitudinal: 0.65, lateral: 0.0, yaw: 0.0}
+        rule: per axis, the power p in 0..1 (step 0.05) of the claimed variance with the highest Gaussian
+          likelihood of the rows that are not gross failures, variance s C^p + floor with s from mean(e^2
+          / (s C^p + floor)) = 1
+        neg_log_likelihood: {longitudinal: 914.367, lateral: 18.432, yaw: -2617.34}
+        neg_log_likelihood_at_1: {longitudinal: 984.907, lateral: 695.727, yaw: -1960.74}
+        neg_log_likelihood_at_0: {longitudinal: 1141.9, lateral: 18.432, yaw: -2617.34}
+      claim_correlation:
+        value: 0.7
+        rule: the factor on the claim's correlation coefficients between the axes, in 0..1, with the highest
+          3-dof Gaussian likelihood of the rows that are not gross failures under the fitted scale and
+          power
+        neg_log_likelihood: -1925.85
+        neg_log_likelihood_at_1: -1240.77
+        neg_log_likelihood_at_0: -1675.83
       gross_failures:
         rule: 3-dof squared Mahalanobis distance under the fitted covariance above 10 x 16.27 (ten times
           the core's chi-square 3 dof 99.9 % bound)
-        rows: 19
-        share: 0.0231425
-        median_m: 1.30943
+        rows: 0
+        share: 0.0
+        median_m: null
       kernel_threshold:
-        value: 3.768
+        value: 3.155
         rule: 95% quantile of the whitened distance sqrt(d2) of the rows that are not gross failures (the
           fitted covariance)
       error_correlation_s:
-        value: {longitudinal: 1.442, lateral: 2.041, yaw: 1.149}
+        value: {longitudinal: 1.54, lateral: 2.087, yaw: 1.871}
         rule: AR(1) time with the integrated autocorrelation time (fusion.metrics.integrated_correlation_s)
-          of the signed errors of the rows that are not gross failures, on each drive's frame grid
-        integrated_s: {longitudinal: 1.442, lateral: 2.041, yaw: 1.149}
-        e_folding_s: {longitudinal: 0.8553, lateral: 1.09, yaw: 0.8403}
+          of the signed errors divided by their modelled sigma sqrt(s C^p + floor), rows that are not
+          gross failures, on each drive's frame grid
+        integrated_s: {longitudinal: 1.54, lateral: 2.087, yaw: 1.871}
+        e_folding_s: {longitudinal: 0.7828, lateral: 0.9099, yaw: 1.065}
         frame_period_s: 0.0999999
-        rows: 802
+        rows: 821
         e_folding_lower_bounds: []
-      error_mean: {longitudinal: 0.178844, lateral: 0.201314, yaw: -0.00292405}
-      position_error_median_m: 1.23836
+      error_mean: {longitudinal: 0.172082, lateral: 0.20185, yaw: -0.00179905}
+      position_error_median_m: 1.23807
       per_drive:
       - drive: data/ds10k/raw_data/2026_05_04/2026_05_04_drive_0003_sync
         rows: 180
-        failure_share: 0.00555556
-        core_variance_scale: {longitudinal: 0.507093, lateral: 0.0196482, yaw: 0.0152847}
+        failure_share: 0.0
+        core_variance_scale: {longitudinal: 1.04332, lateral: 0.618166, yaw: 0.000353688}
       - drive: data/ds10k/raw_data/2026_05_05/2026_05_05_drive_0003_sync
         rows: 180
-        failure_share: 0.0777778
-        core_variance_scale: {longitudinal: 0.206595, lateral: 0.00521959, yaw: 0.00444982}
+        failure_share: 0.0
+        core_variance_scale: {longitudinal: 0.655778, lateral: 0.377296, yaw: 0.000385395}
       - drive: data/ds10k/raw_data/2026_05_06/2026_05_06_drive_0003_sync
         rows: 2
         failure_share: 0.0
-        core_variance_scale: {longitudinal: 0.0239396, lateral: 0.000492332, yaw: 5.20944e-05}
+        core_variance_scale: {longitudinal: 0.157674, lateral: 0.852635, yaw: 7.43402e-05}
       - drive: data/ds10k/raw_data/2026_05_07/2026_05_07_drive_0003_sync
         rows: 82
         failure_share: 0.0
-        core_variance_scale: {longitudinal: 0.107107, lateral: 0.00230054, yaw: 0.00170151}
+        core_variance_scale: {longitudinal: 0.267828, lateral: 0.250337, yaw: 0.000151778}
       - drive: data/ds10k/raw_data/2026_05_08/2026_05_08_drive_0003_sync
         rows: 17
         failure_share: 0.0
-        core_variance_scale: {longitudinal: 0.247779, lateral: 0.000227288, yaw: 0.000598473}
+        core_variance_scale: {longitudinal: 0.633329, lateral: 0.11633, yaw: 0.000243565}
       - drive: data/ds10k/raw_data/2026_05_09/2026_05_09_drive_0003_sync
         rows: 180
         failure_share: 0.0
-        core_variance_scale: {longitudinal: 0.289386, lateral: 0.00161375, yaw: 0.00498254}
+        core_variance_scale: {longitudinal: 0.659026, lateral: 0.0995676, yaw: 0.000492253}
       - drive: data/ds10k/raw_data/2026_05_10/2026_05_10_drive_0003_sync
         rows: 180
-        failure_share: 0.0222222
-        core_variance_scale: {longitudinal: 0.349222, lateral: 0.0383966, yaw: 0.0250253}
+        failure_share: 0.0
+        core_variance_scale: {longitudinal: 0.691658, lateral: 0.653914, yaw: 0.000458021}
     gps:
       drives: 7
       fixes: 175

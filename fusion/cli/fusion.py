@@ -176,6 +176,21 @@ def register(sub: argparse._SubParsersAction) -> None:
         "autocorrelation time (default), or the lag where it falls to 1/e",
     )
     p.add_argument(
+        "--error-model",
+        choices=("inflate", "ar1_chain"),
+        default=None,
+        help="how the graph uses the fitted correlation times (crossview.error_model; "
+        "default: the base's)",
+    )
+    p.add_argument(
+        "--claim-model",
+        choices=("power", "scale"),
+        default="power",
+        help="cross-view covariance from the claim: per axis a fitted power of the claimed "
+        "variance and a fitted share of its correlation between axes (default), or the "
+        "claim's shape with a scale per axis",
+    )
+    p.add_argument(
         "--crossview-offset",
         action="store_true",
         help="also fit a slowly varying cross-view offset (the preset's crossview.bias, "
@@ -313,6 +328,8 @@ def cmd_fit_noise(args) -> int:
         checkpoint=args.checkpoint,
         correlation=args.correlation,
         crossview_offset=args.crossview_offset,
+        claim_model=args.claim_model,
+        error_model=args.error_model,
         command=shlex.join(["satfuse", *sys.argv[1:]]),
     )
     return 0

@@ -28,6 +28,11 @@ AXES = ("longitudinal", "lateral", "yaw")
 #: of (it took 35 % of the rows, whole biased drives, as failures).
 GROSS_FACTOR = 10.0
 MAX_SCALE_ITERATIONS = 20
+#: Powers of the claimed variance tried per axis (``crossview.cov_power``) and factors of the
+#: claim's correlation coefficients (``crossview.claim_correlation``): grids, so the fit is
+#: exact to the written digits and reproducible.
+POWER_GRID = tuple(round(0.05 * k, 2) for k in range(21))
+CORRELATION_GRID = tuple(round(0.05 * k, 2) for k in range(21))
 KERNEL_QUANTILE = 0.95
 MIN_CROSSVIEW_ROWS = 50  # non-failure rows per drive, for a correlation time
 MIN_CORRELATION_LAGS = 2  # lags with at least one pair of rows, per drive
@@ -113,9 +118,12 @@ class Drive:
 
 
 def load_drives(sources: Sequence[DriveSource], base: FusionConfig) -> list[Drive]:
-    """Each drive as the graph reads it, with the claimed covariances unscaled
-    (``cov_scale`` 1, the floor still added) and the GPS sigmas as reported."""
-    cv = base.crossview.model_copy(update={"cov_scale": 1.0})
+    """Each drive as the graph reads it, with the claimed covariances as claimed
+    (``cov_scale`` and ``cov_power`` 1, the claimed shape, the floor still added) and the
+    GPS sigmas as reported."""
+    cv = base.crossview.model_copy(
+        update={"cov_scale": 1.0, "cov_power": 1.0, "claim_correlation": 1.0}
+    )
     gps = base.gps.model_copy(update={"sigma_scale": 1.0})
     cfg = base.model_copy(update={"crossview": cv, "gps": gps})
     out = []

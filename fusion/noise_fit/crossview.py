@@ -11,7 +11,7 @@ import numpy as np
 from sequences.errors import InputError
 from sequences.frames import cov_world_to_body, lateral_longitudinal, wrap_angle
 
-from ..config import AxisScale, FusionConfig
+from ..config import AxisPower, AxisScale, FusionConfig
 from ..inputs import crossview_graph_cov
 from ..metrics import (
     CHI2_1DOF_MEDIAN,
@@ -21,12 +21,14 @@ from ..metrics import (
 )
 from .common import (
     AXES,
+    CORRELATION_GRID,
     GROSS_FACTOR,
     KERNEL_QUANTILE,
     MAX_LAG_FRAMES,
     MAX_SCALE_ITERATIONS,
     MIN_CORRELATION_LAGS,
     MIN_CROSSVIEW_ROWS,
+    POWER_GRID,
     Drive,
     per_axis_dict,
     round_sig,
@@ -48,10 +50,59 @@ def _solve_scale(e2: np.ndarray, c: np.ndarray, floor: float) -> float:
     return math.exp(0.5 * (lo + hi))
 
 
+#: Negative log likelihoods closer than this count as equal (grid ties).
+NLL_TIE = 1e-6
+
+
+def _variance_scale(e2: np.ndarray, c: np.ndarray, floor: float) -> float:
+    """The factor s with mean(e2 / (s c + floor)) = 1 (bisection in log s; the mean falls
+    monotonically with s)."""
+    lo, hi = math.log(1e-12), math.log(1e12)
+    for _ in range(100):
+        mid = 0.5 * (lo + hi)
+        if np.mean(e2 / (math.exp(mid) * c + floor)) > 1.0:
+            lo = mid
+        else:
+            hi = mid
+    return math.exp(0.5 * (lo + hi))
+
+
+def _gaussian_nll(e2: np.ndarray, var: np.ndarray) -> float:
+    return 0.5 * float(np.sum(np.log(var) + e2 / var))
+
+
+def _best_on_grid(nll: dict[float, float], prefer: float = 1.0) -> float:
+    """The grid point of least ``nll``; among points within :data:`NLL_TIE` of it, the one
+    nearest ``prefer`` (claims that do not vary leave the power undetermined: the claim's
+    own shape is kept)."""
+    least = min(nll.values())
+    return min((k for k, v in nll.items() if v <= least + NLL_TIE), key=lambda k: abs(k - prefer))
+
+
+def _fit_power(e2: np.ndarray, c: np.ndarray, floor: float) -> tuple[float, dict]:
+    """The power p of the claim (on :data:`POWER_GRID`) whose variance model
+    ``s c^p + floor``, s by the variance rule, gives the rows the highest Gaussian
+    likelihood; and the negative log likelihood per power."""
+    nll = {}
+    for p in POWER_GRID:
+        cp = c**p
+        nll[p] = _gaussian_nll(e2, _variance_scale(e2, cp, floor) * cp + floor)
+    return _best_on_grid(nll), nll
+
+
 def fit_crossview(
-    drives: list[Drive], base: FusionConfig, correlation: str = "integrated", offset: bool = False
+    drives: list[Drive],
+    base: FusionConfig,
+    correlation: str = "integrated",
+    offset: bool = False,
+    claim_model: str = "power",
 ) -> tuple[dict, dict]:
-    """Cross-view figures: ``(updates of the crossview block, figures)``. With ``offset``,
+    """Cross-view figures: ``(updates of the crossview block, figures)``.
+
+    ``claim_model``: ``power`` fits, per axis, how far the variance follows the claim
+    (``cov_power``) and how much of the claim's correlation between axes holds
+    (``claim_correlation``), both by the Gaussian likelihood of the rows that are not gross
+    failures; ``scale`` keeps the claim's shape and fits the scale alone. With ``offset``,
     the claim scale and correlation time come from the two-part fit with a slowly varying
     offset (:func:`fusion.noise_fit.crossview_bias.fit_offset`), which also gives
     ``crossview.bias``; gross failures and the kernel threshold are found as without it."""
@@ -87,14 +138,29 @@ def fit_crossview(
     e2 = e_body**2
     diag = np.diagonal(raw_body, axis1=1, axis2=2)
 
-    def scales(rows: np.ndarray) -> np.ndarray:
-        return np.array([_solve_scale(e2[rows, a], diag[rows, a], floor[a]) for a in range(3)])
+    fit_power = claim_model == "power"
 
-    def d2_under(s: np.ndarray) -> np.ndarray:
-        cfg = base.model_copy(
-            update={"crossview": c.model_copy(update={"cov_scale": AxisScale(**per_axis_dict(s))})}
+    def scales(rows: np.ndarray, p: np.ndarray) -> np.ndarray:
+        return np.array(
+            [_solve_scale(e2[rows, a], diag[rows, a] ** p[a], floor[a]) for a in range(3)]
         )
-        cov = crossview_graph_cov(raw_world, cfg, yaw_row)
+
+    def powers(rows: np.ndarray) -> np.ndarray:
+        if not fit_power:
+            return np.ones(3)
+        return np.array([_fit_power(e2[rows, a], diag[rows, a], floor[a])[0] for a in range(3)])
+
+    def cov_under(s: np.ndarray, p: np.ndarray, lam: float = 1.0) -> np.ndarray:
+        update = {
+            "cov_scale": AxisScale(**per_axis_dict(s)),
+            "cov_power": AxisPower(**per_axis_dict(p)),
+            "claim_correlation": lam,
+        }
+        cfg = base.model_copy(update={"crossview": c.model_copy(update=update)})
+        return crossview_graph_cov(raw_world, cfg, yaw_row)
+
+    def d2_under(s: np.ndarray, p: np.ndarray, lam: float = 1.0) -> np.ndarray:
+        cov = cov_under(s, p, lam)
         return np.einsum("ni,nij,nj->n", e_world, np.linalg.inv(cov), e_world)
 
     # The median over all rows reads the core's 0.5 / (1 - f) quantile when a share f of
@@ -102,32 +168,50 @@ def fit_crossview(
     # that set settles, measures the core itself. The bound is GROSS_FACTOR beyond the
     # core's 99.9 %: cut at the 99.9 % itself, this front end's persistent shoulder goes
     # too, and the core collapses (val drives: lateral scale 0.010 -> 0.0003, 72 % cut).
+    # The claim's power is re-fitted on each core (the failures would pull it).
     bound = GROSS_FACTOR * CHI2_3DOF_999
-    s_all = scales(np.ones(e2.shape[0], bool))
+    p = np.ones(3)
+    s_all = scales(np.ones(e2.shape[0], bool), p)
     s, core = s_all, np.ones(e2.shape[0], bool)
+    s_core = s
     iterations = 0
     while iterations < MAX_SCALE_ITERATIONS:
         iterations += 1
-        new = d2_under(s) <= bound
+        new = d2_under(s, p) <= bound
         if np.array_equal(new, core) or new.sum() < 3:
             break
-        core, s = new, scales(new)
-        s_core = s
+        core = new
+        p = powers(core)
+        s = s_core = scales(core, p)
     # The graph's Gaussian takes the variance of the rows inside the gross bound, not the
     # core's median: the errors' spread differs from drive to drive (a drive's median
     # z^2 ranges over 0.1-4.5 times the pooled one on the val drives), and a fused
     # covariance is only as honest as the variance of what it averages. The kernel still
     # meets the gross failures. (On held-out drives the median core gave coverage
     # 0.84 on test2; the variance 0.92: docs/fusion.md.)
-    s = np.array([np.mean(e2[core, a] / diag[core, a]) for a in range(3)])
+    p_nll = [_fit_power(e2[core, a], diag[core, a], floor[a])[1] for a in range(3)]
+    s = np.array([np.mean(e2[core, a] / diag[core, a] ** p[a]) for a in range(3)])
     s = np.array([round_sig(x) for x in s])
-    d2 = d2_under(s)
+    # How much of the claim's correlation between the axes holds: the 3-dof Gaussian
+    # likelihood of the core rows over CORRELATION_GRID (the claims' lateral-yaw coupling
+    # comes from the solve's geometry and is stronger than the errors').
+    lam_nll = {}
+    for lam in CORRELATION_GRID if fit_power else (1.0,):
+        cov = cov_under(s, p, lam)[core]
+        d2_l = np.einsum("ni,nij,nj->n", e_world[core], np.linalg.inv(cov), e_world[core])
+        lam_nll[lam] = 0.5 * float(np.sum(np.linalg.slogdet(cov)[1] + d2_l))
+    lam = _best_on_grid(lam_nll)
+    d2 = d2_under(s, p, lam)
     fail = ~core
     corr_rows = core
     size_m = np.hypot(e_body[:, 0], e_body[:, 1])
     whitened = np.sqrt(d2[core])
     threshold = round_sig(np.quantile(whitened, KERNEL_QUANTILE)) if whitened.size else float("nan")
 
+    # The model is e = sqrt(s C^p + floor) w with w a unit AR(1): its correlation time is
+    # w's, so the errors are divided by their modelled sigma first (on an axis with power 0,
+    # by a constant: the signed errors' own correlation).
+    w_body = e_body / np.sqrt(s * diag**p + floor)
     # Correlation times on each drive's frame grid, failures and frames without a row NaN,
     # NaN padding between drives so no pair of rows spans two drives.
     grids, per_drive = [], []
@@ -137,7 +221,7 @@ def fit_crossview(
         mine = owner == k
         good = mine & corr_rows
         g = np.full((3, m.n_frames + MAX_LAG_FRAMES + 1), np.nan)
-        g[:, m.cv_frame[corr_rows[mine]]] = e_body[good].T
+        g[:, m.cv_frame[corr_rows[mine]]] = w_body[good].T
         n_good_all += int(good.sum())
         grids.append(g)
         per_drive.append(
@@ -146,7 +230,7 @@ def fit_crossview(
                 "rows": int(mine.sum()),
                 "failure_share": float(fail[mine].mean()),
                 "core_variance_scale": per_axis_dict(
-                    [_solve_scale(e2[good, a], diag[good, a], floor[a]) for a in range(3)]
+                    [_solve_scale(e2[good, a], diag[good, a] ** p[a], floor[a]) for a in range(3)]
                 ),
             }
         )
@@ -171,24 +255,58 @@ def fit_crossview(
 
     update = {
         "cov_scale": per_axis_dict(s),
+        "cov_power": per_axis_dict(p),
+        "claim_correlation": lam,
         "error_correlation_s": per_axis_dict(tau),
         "kernel_threshold": threshold,
     }
     if offset:
-        off_update, off_fig = fit_offset(e_body[core], diag[core], floor, t_row[core], owner[core])
+        off_update, off_fig = fit_offset(
+            e_body[core], diag[core] ** p, floor, t_row[core], owner[core]
+        )
         update.update(off_update)
     figures = {
         "drives": len(drives),
         "rows": int(e2.shape[0]),
         "cov_scale": {
             "value": per_axis_dict(s),
-            "rule": "per axis (vehicle frame of the true pose): s = mean(e^2 / C), C the "
-            "claimed variance, over the rows that are not gross failures; those found with the "
-            "core (s with median(e^2 / (s C + floor)) = 0.454936, chi-square 1 dof median), "
-            "iterated until the set settles",
+            "rule": "per axis (vehicle frame of the true pose): s = mean(e^2 / C^p), C the "
+            "claimed variance and p cov_power, over the rows that are not gross failures; "
+            "those found with the core (s with median(e^2 / (s C^p + floor)) = 0.454936, "
+            "chi-square 1 dof median), iterated until the set settles",
             "core": per_axis_dict([round_sig(x) for x in s_core]),
             "all_rows_core": per_axis_dict([round_sig(x) for x in s_all]),
             "iterations": iterations,
+        },
+        "cov_power": {
+            "value": per_axis_dict(p),
+            "rule": (
+                f"per axis, the power p in {POWER_GRID[0]:g}..{POWER_GRID[-1]:g} (step "
+                f"{POWER_GRID[1] - POWER_GRID[0]:g}) of the claimed variance with the "
+                "highest Gaussian likelihood of the rows that are not gross failures, "
+                "variance s C^p + floor with s from mean(e^2 / (s C^p + floor)) = 1"
+                if fit_power
+                else "1: the claim's shape kept (claim model 'scale')"
+            ),
+            "neg_log_likelihood": per_axis_dict(
+                [x[float(q)] for x, q in zip(p_nll, p, strict=True)]
+            ),
+            "neg_log_likelihood_at_1": per_axis_dict([x[1.0] for x in p_nll]),
+            "neg_log_likelihood_at_0": per_axis_dict([x[0.0] for x in p_nll]),
+        },
+        "claim_correlation": {
+            "value": lam,
+            "rule": (
+                "the factor on the claim's correlation coefficients between the axes, in "
+                f"{CORRELATION_GRID[0]:g}..{CORRELATION_GRID[-1]:g}, with the highest 3-dof "
+                "Gaussian likelihood of the rows that are not gross failures under the "
+                "fitted scale and power"
+                if fit_power
+                else "1: the claim's shape kept (claim model 'scale')"
+            ),
+            "neg_log_likelihood": lam_nll.get(lam),
+            "neg_log_likelihood_at_1": lam_nll.get(1.0),
+            "neg_log_likelihood_at_0": lam_nll.get(0.0),
         },
         "gross_failures": {
             "rule": "3-dof squared Mahalanobis distance under the fitted covariance above "
@@ -211,8 +329,8 @@ def fit_crossview(
                 if correlation == "integrated"
                 else "1/e time of the autocorrelation (fusion.metrics.error_correlation_s)"
             )
-            + " of the signed errors of the rows that are not gross failures, on each "
-            "drive's frame grid",
+            + " of the signed errors divided by their modelled sigma sqrt(s C^p + floor), "
+            "rows that are not gross failures, on each drive's frame grid",
             "integrated_s": per_axis_dict([round_sig(x) for x in tau_i]),
             "e_folding_s": per_axis_dict([round_sig(x) for x in tau_e]),
             "frame_period_s": dt0,

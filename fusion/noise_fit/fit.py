@@ -29,6 +29,8 @@ def fit_noise(
     windows_frames: Sequence[int] = ODOMETRY_WINDOWS,
     correlation: str = "integrated",
     crossview_offset: bool = False,
+    claim_model: str = "power",
+    error_model: str | None = None,
 ) -> tuple[FusionConfig, dict]:
     """Fit every sensor figure of a fusion preset on ``drives`` (with ground truth; the
     cross-view rows in their crossview.csv), keeping ``base``'s other settings.
@@ -42,7 +44,11 @@ def fit_noise(
 
     ``crossview_offset``: fit the cross-view errors as a claim-scaled part plus a slowly
     varying offset and write ``crossview.bias`` (enabled) with the scale and correlation
-    times of that fit (:mod:`fusion.noise_fit.crossview_bias`).
+    times of that fit (:mod:`fusion.noise_fit.crossview_bias`). ``claim_model``: ``power``
+    (default) fits how far each axis's variance follows the claim and how much of its
+    correlation between axes holds; ``scale`` keeps the claim's shape
+    (:func:`fusion.noise_fit.crossview.fit_crossview`). ``error_model``: how the preset uses
+    the fitted correlation times (``crossview.error_model``; default the base's).
     """
     sources = [d if isinstance(d, DriveSource) else DriveSource(Path(d)) for d in drives]
     if not sources:
@@ -53,13 +59,15 @@ def fit_noise(
             raise InputError(checkpoint, "checkpoint does not exist")
         sha = file_sha256(checkpoint)
     loaded = load_drives(sources, base)
-    cv_update, cv_fig = fit_crossview(loaded, base, correlation, crossview_offset)
+    cv_update, cv_fig = fit_crossview(loaded, base, correlation, crossview_offset, claim_model)
     gps_update, gps_fig = fit_gps(loaded, base)
     odo_update, odo_fig = fit_odometry(loaded, base, windows_frames)
 
     data = base.model_dump(mode="json")
     data["name"] = name or base.name
     data["crossview"].update(cv_update)
+    if error_model is not None:
+        data["crossview"]["error_model"] = error_model
     if gps_update is not None:
         bias = gps_update.pop("bias")
         data["gps"].update(gps_update)

@@ -105,6 +105,8 @@ def summary_lines(cfg: FusionConfig, figures: dict) -> list[str]:
         f"fitted on {len(figures['inputs'])} drives: {cv['rows']} cross-view rows, "
         f"{gf.get('fixes', 0)} GPS fixes, {of.get('intervals', 0)} odometry intervals",
         f"crossview  cov_scale            {ax(c.cov_scale_body())}",
+        f"crossview  cov_power            {ax(c.cov_power_body())}   claim_correlation "
+        f"{c.claim_correlation:.4g}",
         f"crossview  error_correlation_s  {ax(c.correlation_s_body())}",
         f"crossview  kernel_threshold     {c.kernel_threshold:.4g}   gross failures "
         f"{fail['share']:.1%}" + (f" (median {med:.3g} m)" if med is not None else ""),

@@ -1,6 +1,6 @@
 # Fusion preset 'network': its sensor noise models fitted by `satfuse fit-noise` on 7 drive(s) with ground truth; every other setting from the preset 'default'.
 # Made by: satfuse fit-noise --drive data/ds10k/raw_data/2026_05_04/2026_05_04_drive_0003_sync data/ds10k/raw_data/2026_05_05/2026_05_05_drive_0003_sync data/ds10k/raw_data/2026_05_06/2026_05_06_drive_0003_sync data/ds10k/raw_data/2026_05_07/2026_05_07_drive_0003_sync data/ds10k/raw_data/2026_05_08/2026_05_08_drive_0003_sync data/ds10k/raw_data/2026_05_09/2026_05_09_drive_0003_sync data/ds10k/raw_data/2026_05_10/2026_05_10_drive_0003_sync --sidecars data/ds10k/side/2026_05_04_drive_0003_sync data/ds10k/side/2026_05_05_drive_0003_sync data/ds10k/side/2026_05_06_drive_0003_sync data/ds10k/side/2026_05_07_drive_0003_sync data/ds10k/side/2026_05_08_drive_0003_sync data/ds10k/side/2026_05_09_drive_0003_sync data/ds10k/side/2026_05_10_drive_0003_sync --base default --name network --checkpoint checkpoints/cpu-small.pt --error-model ar1_chain --out configs/fusion/network.yaml
-# On 2026-12-18T17:23:34Z, satfuse 0.4.0.
+# On 2026-12-18T17:38:20Z, satfuse 0.5.0.
 # Do not edit by hand: re-run the command (provenance.figures holds the measurements behind each number).
 name: network
 crossview:
@@ -94,8 +94,8 @@ provenance:
     data/ds10k/side/2026_05_08_drive_0003_sync data/ds10k/side/2026_05_09_drive_0003_sync data/ds10k/side/2026_05_10_drive_0003_sync
     --base default --name network --checkpoint checkpoints/cpu-small.pt --error-model ar1_chain --out
     configs/fusion/network.yaml
-  date_utc: '2026-12-18T17:23:34Z'
-  satfuse_version: 0.4.0
+  date_utc: '2026-12-18T17:38:20Z'
+  satfuse_version: 0.5.0
   base: default
   checkpoint: checkpoints/cpu-small.pt
   checkpoint_sha256: fdb31e325169e85da9584ae1cd18e507e29ebd887b19ac74f04e954af2ff03e7

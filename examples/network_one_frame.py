@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fusion.frontend import NetworkFrontEnd
+from fusion.frontend import NetworkFrontEnd, NetworkOptions
 from sequences.frames import lateral_longitudinal, wrap_angle
 from sequences.inspect_drive import drive_datum
 from sequences.kitti_raw import open_drive
@@ -41,7 +41,7 @@ def main(argv: list[str] | None = None) -> dict:
     dx, dy, dyaw = PRIOR_OFFSET
     prior = truth + np.array([c * dx - s * dy, s * dx + c * dy, dyaw])
 
-    net = NetworkFrontEnd(Path(args.checkpoint), drive, threads=2)
+    net = NetworkFrontEnd(Path(args.checkpoint), drive, NetworkOptions(threads=2))
     inputs = net.prepare(args.frame, prior, datum)  # ground image + satellite patch at prior
     if isinstance(inputs, str):  # e.g. the patch leaves the satellite map
         raise SystemExit(f"frame {args.frame} declined: {inputs}")

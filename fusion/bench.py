@@ -100,7 +100,7 @@ def bench_rendering(quick: bool = False) -> dict:
 
 def bench_localize(quick: bool = False, device: str = "auto") -> dict:
     """End-to-end frames per second of ``localize`` (cpu-small, batched) on a synthetic drive."""
-    from .frontend import localize  # torch
+    from .frontend import NetworkOptions, localize  # torch
 
     if not DEFAULT_CHECKPOINT.is_file():
         return {"status": "unavailable", "reason": f"no checkpoint at {DEFAULT_CHECKPOINT}"}
@@ -116,9 +116,8 @@ def bench_localize(quick: bool = False, device: str = "auto") -> dict:
             Path(tmp) / "crossview.csv",
             sidecar_dir=side,
             batch_size=cfg.batch_size,
-            threads=cfg.threads,
             progress=False,
-            device=device,
+            network=NetworkOptions(threads=cfg.threads, device=device),
         )
     return {
         "frames": res.frames,

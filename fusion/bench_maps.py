@@ -52,7 +52,7 @@ def bench_sources(quick: bool = False) -> dict:
     from sequences.sidecars import read_crossview_csv
 
     from .demo import DEFAULT_CHECKPOINT, DemoConfig, default_cache_dir, demo_drive, demo_sensors
-    from .frontend import localize  # torch
+    from .frontend import NetworkOptions, localize  # torch
 
     # 200 frames in both modes: the GPS/odometry heading is established after about 70, and
     # localize declines the frames before (quick: fewer localize runs)
@@ -111,10 +111,9 @@ def bench_sources(quick: bool = False) -> dict:
                 Path(tmp) / f"{name}{k}.csv",
                 sidecar_dir=side,
                 batch_size=cfg.batch_size,
-                threads=cfg.threads,
                 progress=False,
                 max_frames=frames,
-                satellite=satellite,
+                network=NetworkOptions(threads=cfg.threads, satellite=satellite),
             )
             if name in sums:
                 cpu_s = time.process_time() - cpu0

@@ -197,15 +197,9 @@ def track_drive_with_network(
     inputs: DriveInputs,
     out: Path,
     checkpoint: Path,
-    refine: Path | None = None,
-    tta: str = "none",
-    threads: int | None = None,
+    network=None,
     lags_s: list[float] | None = None,
     log: Log = print,
-    device: str = "auto",
-    precision: str = "fp32",
-    satellite: Path | None = None,
-    zoom: int | None = None,
 ) -> list[str]:
     """The tracking loop, the network (``checkpoint``) run on patches centred by iSAM2's
     prediction of each frame. Same outputs as :func:`track_drive`, plus the network's rows
@@ -219,16 +213,10 @@ def track_drive_with_network(
         inputs.drive,
         checkpoint,
         config=inputs.config,
-        threads=threads,
         measurements=m,
         progress=True,
-        refine=refine,
-        tta=tta,
         output_lags_s=lags_s,
-        device=device,
-        precision=precision,
-        satellite=satellite,
-        zoom=zoom,
+        network=network,
     )
     out.mkdir(parents=True, exist_ok=True)
     methods = _write_online(out, m, r)

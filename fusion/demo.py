@@ -202,7 +202,7 @@ def run_demo(
     from flownet.device import resolve_device  # torch
 
     from .compare import compare_methods, comparison_metrics, write_tum_files  # gtsam
-    from .frontend import LOCALIZE_REVISION, localize  # torch
+    from .frontend import LOCALIZE_REVISION, NetworkOptions, localize  # torch
     from .network_track import track_with_network  # torch, gtsam
     from .report import method_table, write_report  # gtsam, matplotlib
 
@@ -232,6 +232,7 @@ def run_demo(
     key += f"-v{LOCALIZE_REVISION}"  # what localize does besides the network (its priors)
     key += "" if on.type == "cpu" else f"-{on.type}"  # a GPU's float sums differ in the last bits
     cv_cache = side / f"crossview-{key}.csv"
+    network = NetworkOptions(threads=cfg.threads, refine=fine, tta=cfg.tta, device=on)
     if not cv_cache.is_file():
         res = localize(
             drive,
@@ -239,11 +240,8 @@ def run_demo(
             cv_cache,
             sidecar_dir=side,
             batch_size=cfg.batch_size,
-            threads=cfg.threads,
             progress=progress,
-            refine=fine,
-            tta=cfg.tta,
-            device=on,
+            network=network,
         )
         declined = res.declined
         with atomic_write(cv_cache.with_suffix(".declined.json")) as f:
@@ -291,11 +289,8 @@ def run_demo(
             ckpt,
             sidecar_dir=run_side,
             config=cfg.fusion,
-            threads=cfg.threads,
             progress=progress,
-            refine=fine,
-            tta=cfg.tta,
-            device=on,
+            network=network,
         )
         timings["tracking_loop_s"] = time.perf_counter() - t
         loop_methods = {"tracking_loop": (lr.filter_poses, lr.filter_cov)}

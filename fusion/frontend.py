@@ -18,8 +18,9 @@ Satellite sources (:mod:`sequences.satsource`, re-exported here): a drive's own 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -53,6 +54,7 @@ __all__ = [
     "LocalizeResult",
     "MosaicSource",
     "NetworkFrontEnd",
+    "NetworkOptions",
     "SatelliteSource",
     "TileSource",
     "camera_to_vehicle",
@@ -129,33 +131,50 @@ def _chw_unit(img: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(img.transpose(2, 0, 1), np.float32) / 255.0
 
 
+@dataclass(frozen=True)
+class NetworkOptions:
+    """How the network runs as a front end, besides its checkpoint and the drive: what
+    :class:`NetworkFrontEnd`, :func:`localize` and the tracking loop
+    (:func:`fusion.network_track.track_with_network`) take alike.
+
+    ``threads``: torch's CPU threads (None: torch's default). ``refine``: a refinement
+    checkpoint (flownet/two_stage.py) run on a patch re-cut at each first-stage estimate.
+    ``tta="mirror"``: each frame and its mirror image averaged (flownet/tta.py; the
+    checkpoint's single-pass calibration is kept). ``device`` (auto | cpu | cuda[:N], or a
+    resolved ``torch.device``) and ``precision`` (fp32 | bf16 | fp16): flownet/device.py.
+    ``satellite``: a GeoTIFF or an XYZ tile folder (``zoom``) instead of the drive's own
+    imagery (:func:`sequences.satsource.satellite_source`)."""
+
+    threads: int | None = None
+    refine: Path | None = None
+    tta: str = "none"
+    device: Any = "auto"
+    precision: str = "fp32"
+    satellite: Path | None = None
+    zoom: int | None = None
+
+    def resolved(self) -> NetworkOptions:
+        """The same options with ``device`` resolved (one clear line for a device or
+        precision this machine lacks, before anything is read)."""
+        from flownet.device import resolve
+
+        return replace(self, device=resolve(self.device, self.precision))
+
+
 class NetworkFrontEnd:
     """A loaded checkpoint with everything needed to turn a frame and a prior into a result."""
 
-    def __init__(
-        self,
-        checkpoint: Path,
-        drive: KittiDrive,
-        threads: int | None = None,
-        refine: Path | None = None,
-        tta: str = "none",
-        device: str = "auto",
-        precision: str = "fp32",
-        satellite: Path | None = None,
-        zoom: int | None = None,
-    ):
-        """``refine``: a refinement checkpoint (flownet/two_stage.py) run on a patch re-cut at
-        each first-stage estimate. ``tta="mirror"``: each frame and its mirror image averaged
-        (flownet/tta.py; the checkpoint's single-pass calibration is kept). ``device``
-        (auto | cpu | cuda[:N]) and ``precision`` (fp32 | bf16 | fp16): flownet/device.py.
-        ``satellite``: a GeoTIFF or an XYZ tile folder (``zoom``) instead of the drive's own
-        imagery (:func:`sequences.satsource.satellite_source`)."""
+    def __init__(self, checkpoint: Path, drive: KittiDrive, options: NetworkOptions | None = None):
+        """``options``: :class:`NetworkOptions` (default: the defaults)."""
         from flownet.device import resolve
         from flownet.inference import load_model
         from flownet.tta import check_tta
 
+        o = options or NetworkOptions()
+        threads, refine, tta, precision = o.threads, o.refine, o.tta, o.precision
+        satellite, zoom = o.satellite, o.zoom
         # The cheap checks first, so bad input is reported before the model is loaded.
-        device = resolve(device, precision)
+        device = resolve(o.device, precision)
         check_tta(tta, refining=refine is not None)
         for path in (checkpoint, refine):
             if path is not None and not Path(path).is_file():
@@ -258,22 +277,15 @@ def localize(
     *,
     sidecar_dir: Path | None = None,
     batch_size: int = 8,
-    threads: int | None = None,
     progress: bool = True,
     max_frames: int | None = None,
-    refine: Path | None = None,
-    tta: str = "none",
     max_prior_yaw_sigma_deg: float = 5.0,
-    device: str = "auto",
-    precision: str = "fp32",
-    satellite: Path | None = None,
-    zoom: int | None = None,
+    network: NetworkOptions | None = None,
 ) -> LocalizeResult:
     """Run the network over every frame of a drive; write crossview.csv (atomically).
-    ``refine``: a refinement checkpoint for a second, finer stage (flownet/two_stage.py);
-    ``tta``: ``"mirror"`` averages each frame with its mirror image (flownet/tta.py);
-    ``device`` and ``precision`` as for :class:`NetworkFrontEnd`; ``satellite`` (a GeoTIFF
-    or an XYZ tile folder, ``zoom``) instead of the drive's own imagery.
+    ``network``: how it runs (:class:`NetworkOptions`: threads, a refinement stage,
+    test-time augmentation, device and precision, a map file instead of the drive's own
+    imagery).
 
     A frame whose prior heading is not yet established (1-sigma above
     ``max_prior_yaw_sigma_deg``, as in the tracking loop: the network was trained on
@@ -282,21 +294,9 @@ def localize(
     and degrees off."""
     from tqdm import tqdm
 
-    from flownet.device import resolve
-
-    device = resolve(device, precision)  # one line before the drive is read
+    network = (network or NetworkOptions()).resolved()  # one line before the drive is read
     drive = open_drive(drive_path)
-    fe = NetworkFrontEnd(
-        checkpoint,
-        drive,
-        threads=threads,
-        refine=refine,
-        tta=tta,
-        device=device,
-        precision=precision,
-        satellite=satellite,
-        zoom=zoom,
-    )
+    fe = NetworkFrontEnd(checkpoint, drive, network)
     datum = _drive_datum(drive, sidecar_dir)
     priors, yaw_sigma, how = gps_heading_prior(drive.path, sidecar_dir, datum)
     n = drive.n_frames if max_frames is None else min(drive.n_frames, int(max_frames))

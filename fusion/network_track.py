@@ -18,7 +18,7 @@ from sequences.kitti_raw import open_drive
 
 from .config import load_fusion_config
 from .feed import MeasurementFeed
-from .frontend import NetworkFrontEnd
+from .frontend import NetworkFrontEnd, NetworkOptions
 from .inputs import crossview_graph_cov, load_measurements
 from .replay import OnlineOutputs
 from .tracker import Tracker
@@ -60,18 +60,12 @@ def track_with_network(
     *,
     sidecar_dir: Path | None = None,
     config: str = "default",
-    threads: int | None = None,
     progress: bool = True,
     max_prior_sigma_m: float = 10.0,
     max_prior_yaw_sigma_deg: float = 5.0,
     measurements=None,
-    refine: Path | None = None,
-    tta: str = "none",
     output_lags_s: tuple[float, ...] | None = None,
-    device: str = "auto",
-    precision: str = "fp32",
-    satellite: Path | None = None,
-    zoom: int | None = None,
+    network: NetworkOptions | None = None,
 ) -> NetworkTrackResult:
     """The tracking loop: iSAM2's prediction of each new frame (the previous estimate carried
     forward by odometry, with the GPS so far) sets the centre and heading of the patch given
@@ -83,32 +77,19 @@ def track_with_network(
     this waits for GPS and odometry to fix the heading.
 
     ``measurements`` (``fusion.inputs.load_measurements`` without cross-view rows) replaces
-    the GPS and odometry read from ``sidecar_dir``; ``refine`` and ``tta`` as for
-    :func:`localize`; ``output_lags_s`` as for :class:`fusion.tracker.Tracker`; ``device``
-    and ``precision``, ``satellite`` and ``zoom`` as for
-    :class:`fusion.frontend.NetworkFrontEnd`.
+    the GPS and odometry read from ``sidecar_dir``; ``output_lags_s`` as for
+    :class:`fusion.tracker.Tracker`; ``network``: how the network runs
+    (:class:`fusion.frontend.NetworkOptions`).
     """
     from tqdm import tqdm
 
-    from flownet.device import resolve
-
-    device = resolve(device, precision)  # one line before the drive is read
+    network = (network or NetworkOptions()).resolved()  # one line before the drive is read
     drive = open_drive(drive_path)
     cfg = load_fusion_config(config)
     m = measurements
     if m is None:
         m = load_measurements(drive_path, cfg, sidecar_dir=sidecar_dir, use_crossview=False)
-    fe = NetworkFrontEnd(
-        checkpoint,
-        drive,
-        threads=threads,
-        refine=refine,
-        tta=tta,
-        device=device,
-        precision=precision,
-        satellite=satellite,
-        zoom=zoom,
-    )
+    fe = NetworkFrontEnd(checkpoint, drive, network)
     datum = m.datum
     tr = Tracker(cfg, output_lags_s=output_lags_s)
     n = m.n_frames

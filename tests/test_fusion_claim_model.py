@@ -137,3 +137,17 @@ def test_fit_drops_a_claim_that_says_nothing(tmp_path):
     nll = fig["crossview"]["cov_power"]
     for a in ("longitudinal", "lateral", "yaw"):
         assert nll["neg_log_likelihood"][a] < nll["neg_log_likelihood_at_1"][a]
+
+
+def test_the_keys_default_to_the_claim_and_refuse_out_of_range_values():
+    from sequences.errors import ConfigError
+
+    c = load_fusion_config("default").crossview
+    assert np.all(c.cov_power_body() == 1.0) and c.claim_correlation == 1.0
+    for bad in (
+        {"cov_power": 1.5},
+        {"cov_power": {"longitudinal": -0.1, "lateral": 0, "yaw": 0}},
+        {"claim_correlation": 2.0},
+    ):
+        with pytest.raises(ConfigError):
+            _cfg(**bad)

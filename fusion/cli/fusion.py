@@ -16,7 +16,7 @@ from pathlib import Path
 from sequences.errors import ConfigError
 
 from .maps import add_satellite_args
-from .network import add_device_args, add_refine_tta_args
+from .network import add_device_args, add_refine_tta_args, network_options
 
 
 def _common(p: argparse.ArgumentParser) -> None:
@@ -270,14 +270,8 @@ def _track_network(args) -> int:
         drive_inputs(args),
         args.out,
         args.checkpoint or DEFAULT_CHECKPOINT,
-        refine=args.refine,
-        tta=args.tta,
-        threads=args.threads,
+        network=network_options(args),
         lags_s=args.lags,
-        device=args.device,
-        precision=args.precision,
-        satellite=args.satellite,
-        zoom=args.zoom,
     )
     return _print_warnings(warnings)
 

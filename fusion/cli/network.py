@@ -344,6 +344,22 @@ def add_refine_tta_args(p: argparse.ArgumentParser, refine_help: str, tta_help: 
     p.add_argument("--tta", default="none", choices=["none", "mirror"], help=tta_help)
 
 
+def network_options(args):
+    """The :class:`fusion.frontend.NetworkOptions` of the flags ``add_refine_tta_args``,
+    ``add_device_args``, ``add_satellite_args`` and ``--threads`` add."""
+    from fusion.frontend import NetworkOptions
+
+    return NetworkOptions(
+        threads=args.threads,
+        refine=args.refine,
+        tta=args.tta,
+        device=args.device,
+        precision=args.precision,
+        satellite=args.satellite,
+        zoom=args.zoom,
+    )
+
+
 def register_localize(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("localize", help="the network over every frame of a drive -> crossview.csv")
     p.add_argument("--drive", type=Path, required=True)
@@ -384,13 +400,7 @@ def cmd_localize(args) -> int:
         out,
         sidecar_dir=args.sidecars,
         batch_size=args.batch_size,
-        threads=args.threads,
-        refine=args.refine,
-        tta=args.tta,
-        device=args.device,
-        precision=args.precision,
-        satellite=args.satellite,
-        zoom=args.zoom,
+        network=network_options(args),
     )
     print(f"prior          {res.prior_description}")
     print(

@@ -8,6 +8,7 @@ gtsam factors only (no Python CustomFactor, whose cost grows with the graph).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import gtsam
@@ -100,24 +101,36 @@ class FactorFactory:
         ``frame_dt_s`` apart; 1 on an axis without correlation."""
         return ar1.interior_variance_factor(frame_dt_s, self.cfg.crossview.correlation_s_body())
 
+    # A graph takes one of these per row, so they are written for one row (plain floats,
+    # no broadcasting): building the factors was most of a batch solve's time.
     @staticmethod
     def _kernel_threshold(threshold: float, sigma_mult) -> float:
         """The whitened threshold for a factor whose sigmas are multiplied per axis by
         ``sigma_mult``: shrunk by the geometric mean of the position axes' multipliers, so
         an outlier is judged in about the same metres as without the multipliers."""
-        m = np.broadcast_to(np.asarray(sigma_mult, dtype=float), (3,))
-        return float(threshold / np.sqrt(m[0] * m[1]))
+        if np.ndim(sigma_mult) == 0:
+            return float(threshold) / float(sigma_mult)
+        return float(threshold) / math.sqrt(float(sigma_mult[0]) * float(sigma_mult[1]))
 
     @staticmethod
     def _scaled(cov_b: np.ndarray, sigma_mult) -> np.ndarray:
-        m = np.broadcast_to(np.asarray(sigma_mult, dtype=float), (3,))
-        return cov_b * np.outer(m, m)
+        if np.ndim(sigma_mult) == 0:
+            return cov_b * (float(sigma_mult) ** 2)
+        m = np.asarray(sigma_mult, dtype=float)
+        return cov_b * (m[:, None] * m[None, :])
+
+    @staticmethod
+    def _body_cov(cov_world, yaw_rad: float) -> np.ndarray:
+        """:func:`sequences.frames.cov_world_to_body` of one row: R^T S R."""
+        c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+        R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        return R.T @ np.asarray(cov_world, dtype=float) @ R
 
     def _crossview_noise(self, pose_w, cov_world, kernel: Kernel | None, sigma_mult):
         """A row's noise model: its covariance in its vehicle frame, scaled per axis by
         ``sigma_mult``, with the preset's kernel (threshold shrunk to match)."""
         c = self.cfg.crossview
-        cov_b = self._scaled(cov_world_to_body(cov_world, float(pose_w[2])), sigma_mult)
+        cov_b = self._scaled(self._body_cov(cov_world, float(pose_w[2])), sigma_mult)
         return robust(
             gtsam.noiseModel.Gaussian.Covariance(cov_b),
             kernel or c.kernel,
@@ -144,7 +157,7 @@ class FactorFactory:
         kernel), for rows whose heading is not yet to be trusted (the tracker's start-up)."""
         c = self.cfg.crossview
         yaw = float(pose_w[2])
-        cov_b = self._scaled(cov_world_to_body(cov_world, yaw), sigma_mult)
+        cov_b = self._scaled(self._body_cov(cov_world, yaw), sigma_mult)
         R = rot2(yaw)
         noise = robust(
             gtsam.noiseModel.Gaussian.Covariance(R @ cov_b[:2, :2] @ R.T),

@@ -54,7 +54,7 @@ import gtsam
 import numpy as np
 
 from sequences.errors import SatfuseError
-from sequences.frames import between, compose, inverse, rigid_fit_2d_yaw, rot2
+from sequences.frames import between, compose, inverse, rigid_fit_2d_yaw, rot2, wrap_angle
 
 from . import ar1
 from .ar1 import chain_sigmas as gps_chain_sigmas
@@ -166,12 +166,16 @@ def alignment_guess(chain: VoChain, init: np.ndarray) -> np.ndarray:
 
 def dead_reckon(odo_T: np.ndarray, start: np.ndarray | None = None) -> np.ndarray:
     """Chain the frame-to-frame motions from ``start`` (default the origin): (N, 3)."""
-    n = odo_T.shape[0] + 1
-    out = np.zeros((n, 3))
-    if start is not None:
-        out[0] = start
-    for i in range(n - 1):
-        out[i + 1] = compose(out[i], odo_T[i])
+    odo = np.asarray(odo_T, dtype=float).reshape(-1, 3)
+    x0, y0, th0 = (0.0, 0.0, 0.0) if start is None else map(float, start)
+    # Headings first (a running sum), then each step turned by the heading before it:
+    # the chained composition, in one pass of array operations.
+    th = th0 + np.concatenate([[0.0], np.cumsum(odo[:, 2])])
+    c, s = np.cos(th[:-1]), np.sin(th[:-1])
+    out = np.empty((odo.shape[0] + 1, 3))
+    out[:, 0] = x0 + np.concatenate([[0.0], np.cumsum(c * odo[:, 0] - s * odo[:, 1])])
+    out[:, 1] = y0 + np.concatenate([[0.0], np.cumsum(s * odo[:, 0] + c * odo[:, 1])])
+    out[:, 2] = wrap_angle(th)
     return out
 
 

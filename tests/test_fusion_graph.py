@@ -132,3 +132,23 @@ def test_unanchored_graph_is_one_clear_error():
     m = synthetic_measurements(50, seed=0, crossview_preset=None).without_gps()
     with pytest.raises(SatfuseError, match="not anchored"):
         smooth(m, FusionConfig())
+
+
+def test_dead_reckoning_is_the_chained_composition():
+    from fusion.graph import dead_reckon
+    from sequences.frames import compose, wrap_angle
+
+    rng = np.random.default_rng(4)
+    odo = np.column_stack(
+        [rng.uniform(0, 2, 3000), rng.normal(0, 0.05, 3000), rng.normal(0, 0.08, 3000)]
+    )
+    start = np.array([3.0, -2.0, 3.1])  # near pi: the headings wrap many times
+    want = np.zeros((3001, 3))
+    want[0] = start
+    for i in range(3000):
+        want[i + 1] = compose(want[i], odo[i])
+    got = dead_reckon(odo, start)
+    np.testing.assert_allclose(got[:, :2], want[:, :2], atol=1e-8)
+    assert np.abs(wrap_angle(got[:, 2] - want[:, 2])).max() < 1e-10
+    assert np.all(np.abs(got[:, 2]) <= np.pi)
+    np.testing.assert_array_equal(dead_reckon(np.zeros((0, 3))), np.zeros((1, 3)))

@@ -22,7 +22,7 @@ from .config import FusionConfig
 from .replay import ReplayFeed
 from .smoother import smooth
 from .synthetic import synthetic_measurements
-from .tracker import Tracker
+from .tracker import FrameHistory, Tracker
 
 #: Targets: fixed-lag step p99, its memory once the window is full (RSS slope over the
 #: drive's second half), batch smoothing with marginals.
@@ -110,6 +110,8 @@ def _python_containers(tr) -> dict:
     """Every list / dict / set / deque the tracker holds (by attribute name) and its drop
     log's counts (``drops.counts``)."""
     out = {name: v for name, v in vars(tr).items() if isinstance(v, list | dict | set | deque)}
+    # The per-frame histories: what they keep (their length is the frames ever added).
+    out.update({name: v.kept for name, v in vars(tr).items() if isinstance(v, FrameHistory)})
     drops = getattr(tr, "drops", None)
     if drops is not None and hasattr(drops, "counts"):
         out["drops.counts"] = drops.counts

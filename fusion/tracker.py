@@ -72,6 +72,51 @@ HELD_PRIOR_SIGMA_M = 30.0
 RELEASE_AFTER_FIXES = 3
 
 
+#: Frames kept before a fixed lag's window, and GPS epochs kept (the gate reads the last 3).
+FORGET_MARGIN_FRAMES = 2
+KEEP_GPS_EPOCHS = 3
+
+
+class FrameHistory:
+    """A list indexed by frame (or fix) number that forgets its oldest entries on request:
+    under a fixed lag nothing reads a frame older than the window, so the tracker's memory
+    stops growing once the window is full. ``len`` counts every entry ever appended; reading
+    a forgotten one raises ``LookupError`` (a bug, not bad data)."""
+
+    __slots__ = ("kept", "start")
+
+    def __init__(self):
+        self.kept: deque = deque()  # entries start .. len - 1
+        self.start = 0  # index of the oldest entry kept
+
+    def __len__(self) -> int:
+        return self.start + len(self.kept)
+
+    def append(self, item) -> None:
+        self.kept.append(item)
+
+    def __getitem__(self, i):
+        n = len(self)
+        if isinstance(i, slice):
+            lo, hi, step = i.indices(n)
+            if step != 1 or (lo < self.start and hi > lo):
+                raise LookupError(
+                    f"entries {lo}..{hi - 1} reach before the oldest kept ({self.start})"
+                )
+            return [self.kept[k - self.start] for k in range(lo, hi)]
+        if i < 0:
+            i += n
+        if not self.start <= i < n:
+            raise LookupError(f"entry {i} is not kept (kept: {self.start}..{n - 1})")
+        return self.kept[i - self.start]
+
+    def forget_before(self, i: int) -> None:
+        """Drop the entries before index ``i``."""
+        while self.start < i and self.kept:
+            self.kept.popleft()
+            self.start += 1
+
+
 class Tracker:
     """Incremental smoother over camera frames; see the module docstring."""
 
@@ -118,9 +163,11 @@ class Tracker:
         self.lag_covariance = lag_covariance
         self._lag_next = dict.fromkeys(self.output_lags_s, 0)  # next frame due, per lag
         self.drops = DropLog()
-        self.t_frames: list[float] = []
-        self.motions: list[np.ndarray] = []  # T_i_{i+1} as put in the graph (scaled)
-        self.motion_covs: list[np.ndarray] = []  # their body-frame covariances
+        # Per frame: its time, the motion to the next frame as put in the graph (scaled) and
+        # its body-frame covariance; under a fixed lag the frames before the window go.
+        self.t_frames = FrameHistory()
+        self.motions = FrameHistory()
+        self.motion_covs = FrameHistory()
         self._t0: float | None = None
         self._new_graph = gtsam.NonlinearFactorGraph()
         self._new_values = gtsam.Values()
@@ -128,7 +175,7 @@ class Tracker:
         self._latest: dict[int, np.ndarray] = {}  # cached estimates of recent frames
         self._pending_gps: list[tuple[float, np.ndarray, float]] = []
         self._odo_samples: list[tuple[float, float, float]] = []
-        self._gps: list[GpsEpoch] = []
+        self._gps = FrameHistory()  # GpsEpoch per fix attached (the last few kept)
         self._gps_unary: dict | None = None  # the newest epoch's unary term (chain end)
         self._weak: dict | None = None  # the weak prior on the first frame
         self._cv_last: dict | None = None  # the newest cross-view row (AR(1) chain end)
@@ -253,7 +300,7 @@ class Tracker:
             # interior value (replaced), the new end takes the end weight.
             last["w_pos"], w_pos = ar1.extend(last["w_pos"], phi_p)
             last["w_yaw"], w_yaw = ar1.extend(last["w_yaw"], phi_y)
-            if self._alive(self.t_frames[last["frame"]]):
+            if self._frame_alive(last["frame"]):
                 self._replace(last, self._vo_factor(last))
         entry = {
             "frame": i,
@@ -339,6 +386,10 @@ class Tracker:
             return self._latest[i]
         return self.estimate(i)[0]
 
+    def _frame_alive(self, i: int) -> bool:
+        """Whether frame ``i`` is still inside the fixed lag (a forgotten frame is not)."""
+        return i >= self.t_frames.start and self._alive(self.t_frames[i])
+
     def _alive(self, t_s: float) -> bool:
         """Whether a variable of time ``t_s`` is still inside the fixed lag."""
         if not self.fixed_lag_s or not self.t_frames:
@@ -358,12 +409,15 @@ class Tracker:
         )
         self._flush_gps(final=False)
 
-    def _nearest_frame(self, t_s: float) -> int:
-        """Index of the frame nearest ``t_s`` (bisection: no copy of the drive's times)."""
+    def _nearest_frame(self, t_s: float) -> int | None:
+        """Index of the frame nearest ``t_s`` (bisection: no copy of the drive's times); None
+        for a time before the frames kept (older than the fixed lag)."""
         tf = self.t_frames
-        k = bisect.bisect_left(tf, t_s)
-        if k == 0:
-            return 0
+        k = bisect.bisect_left(tf, t_s, lo=tf.start)
+        if k == tf.start:
+            if tf.start and t_s < tf[k]:
+                return None
+            return k
         if k == len(tf):
             return len(tf) - 1
         return k if tf[k] - t_s < t_s - tf[k - 1] else k - 1
@@ -383,6 +437,9 @@ class Tracker:
         g = self.cfg.gps
         tf = self.t_frames
         i = self._nearest_frame(t)
+        if i is None:
+            self.drops.add("gps", "fixes older than the fixed lag")
+            return
         if abs(tf[i] - t) > g.attach_max_dt_s:
             self.drops.add("gps", f"fixes farther than {g.attach_max_dt_s:g} s from any frame")
             return
@@ -409,7 +466,7 @@ class Tracker:
         ep = GpsEpoch(k, i, t, xy, float(s_w[0]), float(s_b[0]), delta)
         p = self._pose_guess(i)[:2] + rot2(yaw_i) @ delta[:2]
         w = self._weak
-        if w is not None and w["stage"] != "released" and self._alive(self.t_frames[0]):
+        if w is not None and w["stage"] != "released" and self._frame_alive(0):
             stage = "held" if k + 1 < RELEASE_AFTER_FIXES else "released"
             if stage != w["stage"]:  # the fixes hold the position now
                 w["stage"] = stage
@@ -422,7 +479,7 @@ class Tracker:
             prev = self._gps[-1]
             phi = float(ar1.phi(t - prev.t_s, g.bias.tau_s))
             sb = 0.5 * (prev.sigma_bias_m + ep.sigma_bias_m)
-            linked = phi > ar1.PHI_NO_LINK and self._alive(self.t_frames[prev.frame])
+            linked = phi > ar1.PHI_NO_LINK and self._frame_alive(prev.frame)
             if linked:
                 k_p = float(ar1.pair_sigma_mult(phi))
                 self._new_graph.add(self.ff.gps_pair(prev, ep, sb * k_p))
@@ -434,14 +491,14 @@ class Tracker:
                 w_first = ar1.end_weight(phi)
         # The newest epoch is the chain's end: its unary term at the end weight, now.
         self._gps_unary = None
-        if self._alive(self.t_frames[i]):
+        if self._frame_alive(i):
             pos = self._new_graph.size()
             self._new_graph.add(self.ff.gps_unary(ep, ep.sigma_bias_m / np.sqrt(w_first)))
             self._gps_unary = {"ep": ep, "w": w_first, "pos": pos, "index": None}
         self._gps.append(ep)
 
     def _replace_gps_unary(self, u: dict, w: float) -> None:
-        if not self._alive(self.t_frames[u["ep"].frame]):
+        if not self._frame_alive(u["ep"].frame):
             return  # marginalized with its weight as it was
         self._replace(u, self.ff.gps_unary(u["ep"], u["ep"].sigma_bias_m / np.sqrt(w)))
 
@@ -454,6 +511,9 @@ class Tracker:
             return False
         tf = self.t_frames
         i = self._nearest_frame(float(t_s))
+        if i is None:
+            self.drops.add("crossview", "rows older than the fixed lag")
+            return False
         if abs(tf[i] - t_s) > c.frame_match_max_dt_s:
             self.drops.add(
                 "crossview", f"rows farther than {c.frame_match_max_dt_s:g} s from any frame"
@@ -659,6 +719,7 @@ class Tracker:
                 t_fix, xy, sigma = fix
                 # The fix moved to the row's frame along the track's own relative motion.
                 j = self._nearest_frame(t_fix)
+                j = i if j is None else j  # (a fix this near the row is never forgotten)
                 shift = self._pose_guess(i)[:2] - self._pose_guess(j)[:2]
                 r = z[:2] - (xy + shift)
                 if (
@@ -767,7 +828,24 @@ class Tracker:
             n = self.n_frames
             self._latest = {i: self.estimate(i)[0] for i in range(max(0, n - 3), n)}
             self._settle_scale(n - 1)
+            if self.fixed_lag_s:
+                self._forget_before_window()
         return ms
+
+    def _forget_before_window(self) -> None:
+        """Under a fixed lag, forget the frames the window has left (their times, motions and
+        covariances) and all but the newest GPS epochs: what is outside the window is never
+        read again, so memory stops growing (``satfuse bench --long``)."""
+        tf = self.t_frames
+        first_alive = bisect.bisect_left(tf, tf[-1] - float(self.fixed_lag_s) + 1e-9, lo=tf.start)
+        # Lag outputs not yet read, and a frame's neighbours (a GPS fix at the window's
+        # first frame interpolates the motion before it; the row spacing reads two frames).
+        keep = min([first_alive, *self._lag_next.values()]) - FORGET_MARGIN_FRAMES
+        keep = min(keep, len(tf) - 2)
+        if keep > tf.start:
+            for h in (tf, self.motions, self.motion_covs):
+                h.forget_before(keep)
+        self._gps.forget_before(len(self._gps) - KEEP_GPS_EPOCHS)
 
     def take_lagged(self) -> list[tuple[float, int, np.ndarray, np.ndarray | None]]:
         """The fixed-lag estimates that became due since the last call: ``(lag_s, frame,
@@ -791,7 +869,7 @@ class Tracker:
         if self.scale is None:
             return
         j = newest - self.scale.cal.settle_frames
-        if j < 0 or j % self.scale.cal.chord_frames or not self._alive(self.t_frames[j]):
+        if j < 0 or j % self.scale.cal.chord_frames or not self._frame_alive(j):
             return
         self.scale.settle(j, self.estimate(j)[0], newest)
 

@@ -291,3 +291,30 @@ def test_no_crossview_heading_before_the_heading_is_established():
     assert np.max(naive_err[first10]) > 20.0 and np.max(naive_err[first10]) > 5 * np.max(
         yaw_err[first10 & late]
     )
+
+
+def test_fixed_lag_forgets_frames_outside_the_window_and_answers_the_same(monkeypatch):
+    """Under a fixed lag the tracker keeps only the frames of its window (memory stops
+    growing on long drives); forgetting the rest changes no answer and no drop count."""
+    cfg = _cfg()
+    m = synthetic_measurements(600, seed=5, cfg=cfg)
+    kept = []
+    original = Tracker._forget_before_window
+
+    def recording(self):
+        original(self)
+        kept.append((len(self.t_frames.kept), len(self.motions.kept), len(self._gps.kept)))
+
+    monkeypatch.setattr(Tracker, "_forget_before_window", recording)
+    a = replay(m, cfg, fixed_lag_s=3.0, output_lags_s=(1.0, 2.0), latency_frames=3)
+    monkeypatch.setattr(Tracker, "_forget_before_window", lambda self: None)
+    b = replay(m, cfg, fixed_lag_s=3.0, output_lags_s=(1.0, 2.0), latency_frames=3)
+    for x, y in ((a.filter_poses, b.filter_poses), (a.final_poses, b.final_poses)):
+        np.testing.assert_array_equal(x, y)
+    for lag in (1.0, 2.0):
+        np.testing.assert_array_equal(a.lag_poses[lag], b.lag_poses[lag])
+        np.testing.assert_array_equal(a.lag_cov[lag], b.lag_cov[lag])
+    assert a.drops.counts == b.drops.counts
+    # 3 s at 10 Hz: the window's 31 frames, 2 before it, the frames of the due lag outputs.
+    frames, motions, epochs = np.array(kept[100:]).T
+    assert frames.max() <= 31 + 2 + 1 and motions.max() <= frames.max() and epochs.max() <= 3

@@ -1,6 +1,6 @@
 # Fusion preset 'network': its sensor noise models fitted by `satfuse fit-noise` on 7 drive(s) with ground truth; every other setting from the preset 'default'.
 # Made by: satfuse fit-noise --drive data/ds10k/raw_data/2026_05_04/2026_05_04_drive_0003_sync data/ds10k/raw_data/2026_05_05/2026_05_05_drive_0003_sync data/ds10k/raw_data/2026_05_06/2026_05_06_drive_0003_sync data/ds10k/raw_data/2026_05_07/2026_05_07_drive_0003_sync data/ds10k/raw_data/2026_05_08/2026_05_08_drive_0003_sync data/ds10k/raw_data/2026_05_09/2026_05_09_drive_0003_sync data/ds10k/raw_data/2026_05_10/2026_05_10_drive_0003_sync --sidecars data/ds10k/side/2026_05_04_drive_0003_sync data/ds10k/side/2026_05_05_drive_0003_sync data/ds10k/side/2026_05_06_drive_0003_sync data/ds10k/side/2026_05_07_drive_0003_sync data/ds10k/side/2026_05_08_drive_0003_sync data/ds10k/side/2026_05_09_drive_0003_sync data/ds10k/side/2026_05_10_drive_0003_sync --base default --name network --checkpoint checkpoints/cpu-small.pt --error-model ar1_chain --out configs/fusion/network.yaml
-# On 2026-12-18T17:38:20Z, satfuse 0.5.0.
+# On 2026-12-18T18:09:41Z, satfuse 0.5.0.
 # Do not edit by hand: re-run the command (provenance.figures holds the measurements behind each number).
 name: network
 crossview:
@@ -94,7 +94,7 @@ provenance:
     data/ds10k/side/2026_05_08_drive_0003_sync data/ds10k/side/2026_05_09_drive_0003_sync data/ds10k/side/2026_05_10_drive_0003_sync
     --base default --name network --checkpoint checkpoints/cpu-small.pt --error-model ar1_chain --out
     configs/fusion/network.yaml
-  date_utc: '2026-12-18T17:38:20Z'
+  date_utc: '2026-12-18T18:09:41Z'
   satfuse_version: 0.5.0
   base: default
   checkpoint: checkpoints/cpu-small.pt
@@ -167,8 +167,8 @@ provenance:
           and p cov_power, over the rows that are not gross failures; those found with the core (s with
           median(e^2 / (s C^p + floor)) = 0.454936, chi-square 1 dof median), iterated until the set settles'
         core: {longitudinal: 0.681, lateral: 0.3404, yaw: 0.0003432}
-        all_rows_core: {longitudinal: 0.2983, lateral: 0.006847, yaw: 0.006902}
-        iterations: 3
+        all_rows_core: {longitudinal: 0.681, lateral: 0.3404, yaw: 0.0003432}
+        iterations: 1
       cov_power:
         value: {longitudinal: 0.65, lateral: 0.0, yaw: 0.0}
         rule: per axis, the power p in 0..1 (step 0.05) of the claimed variance with the highest Gaussian

@@ -168,9 +168,10 @@ def fit_crossview(
     # that set settles, measures the core itself. The bound is GROSS_FACTOR beyond the
     # core's 99.9 %: cut at the 99.9 % itself, this front end's persistent shoulder goes
     # too, and the core collapses (val drives: lateral scale 0.010 -> 0.0003, 72 % cut).
-    # The claim's power is re-fitted on each core (the failures would pull it).
+    # The claim's power is fitted on all rows first, then re-fitted on each core (the
+    # failures would pull it).
     bound = GROSS_FACTOR * CHI2_3DOF_999
-    p = np.ones(3)
+    p = powers(np.ones(e2.shape[0], bool))
     s_all = scales(np.ones(e2.shape[0], bool), p)
     s, core = s_all, np.ones(e2.shape[0], bool)
     s_core = s

@@ -126,15 +126,21 @@ class FactorFactory:
         R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
         return R.T @ np.asarray(cov_world, dtype=float) @ R
 
-    def _crossview_noise(self, pose_w, cov_world, kernel: Kernel | None, sigma_mult):
-        """A row's noise model: its covariance in its vehicle frame, scaled per axis by
-        ``sigma_mult``, with the preset's kernel (threshold shrunk to match)."""
-        c = self.cfg.crossview
+    def crossview_gaussian(self, pose_w, cov_world, sigma_mult=1.0):
+        """A row's Gaussian noise model: its covariance in its vehicle frame, scaled per
+        axis by ``sigma_mult``. The same for every kernel, so a caller that builds a graph
+        several times (the batch's stages) may keep it."""
         cov_b = self._scaled(self._body_cov(cov_world, float(pose_w[2])), sigma_mult)
+        return gtsam.noiseModel.Gaussian.Covariance(cov_b)
+
+    def _crossview_noise(self, pose_w, cov_world, kernel: Kernel | None, sigma_mult, gaussian=None):
+        """A row's noise model: :meth:`crossview_gaussian` (or ``gaussian``, made by it for
+        this row) with the preset's kernel (threshold shrunk to match)."""
+        c = self.cfg.crossview
+        if gaussian is None:
+            gaussian = self.crossview_gaussian(pose_w, cov_world, sigma_mult)
         return robust(
-            gtsam.noiseModel.Gaussian.Covariance(cov_b),
-            kernel or c.kernel,
-            self._kernel_threshold(c.kernel_threshold, sigma_mult),
+            gaussian, kernel or c.kernel, self._kernel_threshold(c.kernel_threshold, sigma_mult)
         )
 
     def crossview(
@@ -144,11 +150,13 @@ class FactorFactory:
         cov_world: np.ndarray,
         kernel: Kernel | None = None,
         sigma_mult=1.0,
+        gaussian=None,
     ):
         """Unary cross-view factor; ``sigma_mult`` (scalar or ``(3,)`` per vehicle-frame
         axis) scales the claimed sigmas (AR(1) weights), and the kernel threshold shrinks
-        with it (:meth:`_kernel_threshold`)."""
-        noise = self._crossview_noise(pose_w, cov_world, kernel, sigma_mult)
+        with it (:meth:`_kernel_threshold`). ``gaussian``: the row's
+        :meth:`crossview_gaussian` with the same ``sigma_mult``, if already made."""
+        noise = self._crossview_noise(pose_w, cov_world, kernel, sigma_mult, gaussian)
         return gtsam.PriorFactorPose2(X(i), gtsam.Pose2(*map(float, pose_w)), noise)
 
     def crossview_position(self, i: int, pose_w: np.ndarray, cov_world: np.ndarray, sigma_mult=1.0):

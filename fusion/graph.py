@@ -216,11 +216,15 @@ def build_graph(
     use_gps: bool = True,
     use_crossview: bool = True,
     crossview_keep: np.ndarray | None = None,
+    noise_cache: dict | None = None,
 ):
     """The whole drive's factor graph and initial values (from the pose array ``init``).
 
     ``crossview_keep`` (K,) bool leaves the other cross-view rows out (their chain weights
-    stay those of all rows: a row left out is one judged an outlier, not one never made)."""
+    stay those of all rows: a row left out is one judged an outlier, not one never made).
+    ``noise_cache``: a dict kept between builds of the same drive's graph (the batch's
+    kernel stages and its marginals graph), where each cross-view row's Gaussian noise
+    model is made once."""
     ff = FactorFactory(cfg)
     graph = gtsam.NonlinearFactorGraph()
     values = gtsam.Values()
@@ -248,9 +252,19 @@ def build_graph(
             if cfg.crossview.bias.enabled:
                 continue
             if keep[k]:
+                gauss = None if noise_cache is None else noise_cache.get(k)
+                if gauss is None:
+                    gauss = ff.crossview_gaussian(m.cv_pose[k], m.cv_cov[k], k_u[k])
+                    if noise_cache is not None:
+                        noise_cache[k] = gauss
                 graph.add(
                     ff.crossview(
-                        int(m.cv_frame[k]), m.cv_pose[k], m.cv_cov[k], crossview_kernel, k_u[k]
+                        int(m.cv_frame[k]),
+                        m.cv_pose[k],
+                        m.cv_cov[k],
+                        crossview_kernel,
+                        k_u[k],
+                        gaussian=gauss,
                     )
                 )
             if k > 0 and np.isfinite(k_p[k - 1]).any() and keep[k - 1] and keep[k]:

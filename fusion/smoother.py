@@ -134,6 +134,7 @@ def smooth(
     iters = 0
     err0 = None
     graph = None
+    noise_cache: dict = {}  # the cross-view rows' Gaussians, the same in every build
     for stage in stages:
         if stage == "calibrate":
             scale = batch_scale(init, mm.odo_T, mm.odo_bridged, cal)
@@ -145,7 +146,7 @@ def smooth(
                 "max": float(measured.max()),
             }
             continue
-        graph, values = build_graph(mm, cfg, init, crossview_kernel=stage)
+        graph, values = build_graph(mm, cfg, init, crossview_kernel=stage, noise_cache=noise_cache)
         if err0 is None:
             err0 = graph.error(values)
         result, it = _optimize(graph, values, cfg)
@@ -161,7 +162,12 @@ def smooth(
             # outliers out.
             inlier = _crossview_d2(mm, cfg, result, init) <= cfg.solver.inlier_chi2
             marg_graph, _ = build_graph(
-                mm, cfg, init, crossview_kernel="none", crossview_keep=inlier
+                mm,
+                cfg,
+                init,
+                crossview_kernel="none",
+                crossview_keep=inlier,
+                noise_cache=noise_cache,
             )
             info["marginal_outlier_rows"] = int((~inlier).sum())
         try:

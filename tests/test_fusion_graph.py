@@ -152,3 +152,20 @@ def test_dead_reckoning_is_the_chained_composition():
     assert np.abs(wrap_angle(got[:, 2] - want[:, 2])).max() < 1e-10
     assert np.all(np.abs(got[:, 2]) <= np.pi)
     np.testing.assert_array_equal(dead_reckon(np.zeros((0, 3))), np.zeros((1, 3)))
+
+
+def test_a_noise_cache_builds_the_same_graph():
+    """The batch keeps each cross-view row's Gaussian between its builds (kernel stages,
+    marginals graph): the graphs are the ones built without it."""
+    from fusion.graph import build_graph, initial_estimate
+
+    cfg = FusionConfig()
+    m = synthetic_measurements(300, seed=3, cfg=cfg)
+    init = initial_estimate(m)
+    cache: dict = {}
+    for kernel in ("huber", "cauchy", "none"):
+        plain, values = build_graph(m, cfg, init, crossview_kernel=kernel)
+        cached, _ = build_graph(m, cfg, init, crossview_kernel=kernel, noise_cache=cache)
+        assert cached.size() == plain.size()
+        assert cached.error(values) == pytest.approx(plain.error(values), rel=1e-12)
+    assert len(cache) == m.cv_frame.size

@@ -341,20 +341,19 @@ def crossview_graph_cov(cov_world: np.ndarray, cfg: FusionConfig, yaw_rad) -> np
         if np.all(s == s[0]):
             return cov * s[0] + np.diag(floor)
         return inflate_vehicle_axes(cov, yaw_rad, s) + np.diag(floor)
-    R = np.zeros(np.shape(yaw_rad) + (3, 3))
-    R[..., :2, :2] = rot2(np.asarray(yaw_rad, dtype=float))
-    R[..., 2, 2] = 1.0
-    body = np.swapaxes(R, -1, -2) @ cov @ R
-    var = np.maximum(np.diagonal(body, axis1=-2, axis2=-1), 0.0)  # (..., 3)
-    sd_claim = np.sqrt(var)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        rho = body / (sd_claim[..., :, None] * sd_claim[..., None, :])
-    rho = np.where(np.isfinite(rho), rho * c.claim_correlation, 0.0)
-    idx = np.arange(3)
-    rho[..., idx, idx] = 1.0
-    sd = np.sqrt(s * var**p)
-    model = rho * sd[..., :, None] * sd[..., None, :]
-    return R @ model @ np.swapaxes(R, -1, -2) + np.diag(floor)
+
+    def modelled(body: np.ndarray) -> np.ndarray:
+        var = np.maximum(np.diagonal(body, axis1=-2, axis2=-1), 0.0)  # (..., 3)
+        sd_claim = np.sqrt(var)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            rho = body / (sd_claim[..., :, None] * sd_claim[..., None, :])
+        rho = np.where(np.isfinite(rho), rho * c.claim_correlation, 0.0)
+        idx = np.arange(3)
+        rho[..., idx, idx] = 1.0
+        sd = np.sqrt(s * var**p)
+        return rho * sd[..., :, None] * sd[..., None, :]
+
+    return _in_vehicle_frame(cov, yaw_rad, modelled) + np.diag(floor)
 
 
 def inflate_vehicle_axes(cov_world: np.ndarray, yaw_rad, var_factors) -> np.ndarray:
@@ -363,11 +362,17 @@ def inflate_vehicle_axes(cov_world: np.ndarray, yaw_rad, var_factors) -> np.ndar
     ``var_factors`` (3,): turned into that frame, its rows and columns scaled by the
     square roots, and turned back."""
     sd = np.sqrt(np.broadcast_to(np.asarray(var_factors, dtype=float), (3,)))
+    return _in_vehicle_frame(cov_world, yaw_rad, lambda body: body * np.outer(sd, sd))
+
+
+def _in_vehicle_frame(cov_world: np.ndarray, yaw_rad, change) -> np.ndarray:
+    """``change`` (a function of ``(..., 3, 3)`` arrays) applied to world-frame covariances
+    turned into the vehicle frame of heading ``yaw_rad`` (...,), and the result turned back."""
     R = np.zeros(np.shape(yaw_rad) + (3, 3))
     R[..., :2, :2] = rot2(np.asarray(yaw_rad, dtype=float))
     R[..., 2, 2] = 1.0
-    body = np.swapaxes(R, -1, -2) @ np.asarray(cov_world, dtype=float) @ R * np.outer(sd, sd)
-    return R @ body @ np.swapaxes(R, -1, -2)
+    body = np.swapaxes(R, -1, -2) @ np.asarray(cov_world, dtype=float) @ R
+    return R @ change(body) @ np.swapaxes(R, -1, -2)
 
 
 def crossview_measurements(

@@ -36,18 +36,23 @@ from .common import (
 from .crossview_bias import fit_offset
 
 
-def _solve_scale(e2: np.ndarray, c: np.ndarray, floor: float) -> float:
-    """The factor s with median(e2 / (s c + floor)) at chi-square's (1 dof) median: the
-    variance the graph then uses (scaled claim plus the floor) fits the core of the errors.
-    Bisection in log s (the median falls monotonically with s)."""
-    lo, hi = math.log(1e-8), math.log(1e8)
+def _bisect_scale(e2, c, floor: float, statistic, target: float, reach: float) -> float:
+    """The factor s in [1/reach, reach] with ``statistic(e2 / (s c + floor)) = target``
+    (bisection in log s; the statistic falls monotonically with s)."""
+    lo, hi = -math.log(reach), math.log(reach)
     for _ in range(100):
         mid = 0.5 * (lo + hi)
-        if np.median(e2 / (math.exp(mid) * c + floor)) > CHI2_1DOF_MEDIAN:
+        if statistic(e2 / (math.exp(mid) * c + floor)) > target:
             lo = mid
         else:
             hi = mid
     return math.exp(0.5 * (lo + hi))
+
+
+def _solve_scale(e2: np.ndarray, c: np.ndarray, floor: float) -> float:
+    """The factor s with median(e2 / (s c + floor)) at chi-square's (1 dof) median: the
+    variance the graph then uses (scaled claim plus the floor) fits the core of the errors."""
+    return _bisect_scale(e2, c, floor, np.median, CHI2_1DOF_MEDIAN, 1e8)
 
 
 #: Negative log likelihoods closer than this count as equal (grid ties).
@@ -55,16 +60,8 @@ NLL_TIE = 1e-6
 
 
 def _variance_scale(e2: np.ndarray, c: np.ndarray, floor: float) -> float:
-    """The factor s with mean(e2 / (s c + floor)) = 1 (bisection in log s; the mean falls
-    monotonically with s)."""
-    lo, hi = math.log(1e-12), math.log(1e12)
-    for _ in range(100):
-        mid = 0.5 * (lo + hi)
-        if np.mean(e2 / (math.exp(mid) * c + floor)) > 1.0:
-            lo = mid
-        else:
-            hi = mid
-    return math.exp(0.5 * (lo + hi))
+    """The factor s with mean(e2 / (s c + floor)) = 1."""
+    return _bisect_scale(e2, c, floor, np.mean, 1.0, 1e12)
 
 
 def _gaussian_nll(e2: np.ndarray, var: np.ndarray) -> float:
@@ -145,10 +142,12 @@ def fit_crossview(
             [_solve_scale(e2[rows, a], diag[rows, a] ** p[a], floor[a]) for a in range(3)]
         )
 
-    def powers(rows: np.ndarray) -> np.ndarray:
-        if not fit_power:
-            return np.ones(3)
-        return np.array([_fit_power(e2[rows, a], diag[rows, a], floor[a])[0] for a in range(3)])
+    def powers(rows: np.ndarray) -> tuple[np.ndarray, list[dict]]:
+        """The power per axis (1 with the claim model 'scale') and, for the figures, the
+        negative log likelihood per power, on ``rows``."""
+        fits = [_fit_power(e2[rows, a], diag[rows, a], floor[a]) for a in range(3)]
+        p = np.array([f[0] for f in fits]) if fit_power else np.ones(3)
+        return p, [f[1] for f in fits]
 
     def cov_under(s: np.ndarray, p: np.ndarray, lam: float = 1.0) -> np.ndarray:
         update = {
@@ -171,7 +170,7 @@ def fit_crossview(
     # The claim's power is fitted on all rows first, then re-fitted on each core (the
     # failures would pull it).
     bound = GROSS_FACTOR * CHI2_3DOF_999
-    p = powers(np.ones(e2.shape[0], bool))
+    p, p_nll = powers(np.ones(e2.shape[0], bool))
     s_all = scales(np.ones(e2.shape[0], bool), p)
     s, core = s_all, np.ones(e2.shape[0], bool)
     s_core = s
@@ -182,7 +181,7 @@ def fit_crossview(
         if np.array_equal(new, core) or new.sum() < 3:
             break
         core = new
-        p = powers(core)
+        p, p_nll = powers(core)
         s = s_core = scales(core, p)
     # The graph's Gaussian takes the variance of the rows inside the gross bound, not the
     # core's median: the errors' spread differs from drive to drive (a drive's median
@@ -190,7 +189,6 @@ def fit_crossview(
     # covariance is only as honest as the variance of what it averages. The kernel still
     # meets the gross failures. (On held-out drives the median core gave coverage
     # 0.84 on test2; the variance 0.92: docs/fusion.md.)
-    p_nll = [_fit_power(e2[core, a], diag[core, a], floor[a])[1] for a in range(3)]
     s = np.array([np.mean(e2[core, a] / diag[core, a] ** p[a]) for a in range(3)])
     s = np.array([round_sig(x) for x in s])
     # How much of the claim's correlation between the axes holds: the 3-dof Gaussian

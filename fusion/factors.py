@@ -119,18 +119,11 @@ class FactorFactory:
         m = np.asarray(sigma_mult, dtype=float)
         return cov_b * (m[:, None] * m[None, :])
 
-    @staticmethod
-    def _body_cov(cov_world, yaw_rad: float) -> np.ndarray:
-        """:func:`sequences.frames.cov_world_to_body` of one row: R^T S R."""
-        c, s = math.cos(yaw_rad), math.sin(yaw_rad)
-        R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-        return R.T @ np.asarray(cov_world, dtype=float) @ R
-
     def crossview_gaussian(self, pose_w, cov_world, sigma_mult=1.0):
         """A row's Gaussian noise model: its covariance in its vehicle frame, scaled per
         axis by ``sigma_mult``. The same for every kernel, so a caller that builds a graph
         several times (the batch's stages) may keep it."""
-        cov_b = self._scaled(self._body_cov(cov_world, float(pose_w[2])), sigma_mult)
+        cov_b = self._scaled(cov_world_to_body(cov_world, float(pose_w[2])), sigma_mult)
         return gtsam.noiseModel.Gaussian.Covariance(cov_b)
 
     def _crossview_noise(self, pose_w, cov_world, kernel: Kernel | None, sigma_mult, gaussian=None):
@@ -165,7 +158,7 @@ class FactorFactory:
         kernel), for rows whose heading is not yet to be trusted (the tracker's start-up)."""
         c = self.cfg.crossview
         yaw = float(pose_w[2])
-        cov_b = self._scaled(self._body_cov(cov_world, yaw), sigma_mult)
+        cov_b = self._scaled(cov_world_to_body(cov_world, yaw), sigma_mult)
         R = rot2(yaw)
         noise = robust(
             gtsam.noiseModel.Gaussian.Covariance(R @ cov_b[:2, :2] @ R.T),

@@ -31,6 +31,7 @@ Network query patch
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -225,6 +226,11 @@ def cov_world_to_body(cov_world, yaw_rad) -> np.ndarray:
     so a world-frame covariance must be rotated before it becomes a noise model.
     """
     S = np.asarray(cov_world, dtype=float)
+    if np.ndim(yaw_rad) == 0 and S.shape == (3, 3):
+        # One row (a graph builds one factor per row): plain floats, no broadcasting.
+        c, s = math.cos(float(yaw_rad)), math.sin(float(yaw_rad))
+        R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        return R.T @ S @ R
     R = np.zeros(S.shape[:-2] + (3, 3))
     R[..., :2, :2] = rot2(np.asarray(yaw_rad, dtype=float))
     R[..., 2, 2] = 1.0

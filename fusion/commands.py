@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sequences.errors import ConfigError
+from sequences.errors import ConfigError, InputError
 from sequences.io import atomic_write
 from sequences.sidecars import crossview_rows_from_enu, write_crossview_csv
 
@@ -257,15 +257,23 @@ def track_drive_with_network(
     return warnings
 
 
-def compare_drive(inputs: DriveInputs, out: Path, log: Log = print) -> list[str]:
+def compare_drive(
+    inputs: DriveInputs, out: Path, log: Log = print, lag_check_every: int | None = None
+) -> list[str]:
     """Every method side by side: metrics.json (selfcheck.json on a drive without ground
-    truth), the TUM files, report.md and its plots. Returns the preset's warnings."""
+    truth), the TUM files, report.md and its plots. With ``lag_check_every``, also each
+    online lag's check against the batch solve of the data so far, at every that many frames (:mod:`fusion.lag_check`). Returns
+    the preset's warnings."""
     from .compare import compare_methods, comparison_metrics, write_tum_files  # gtsam
     from .report import method_table, write_report  # gtsam, matplotlib
 
+    if lag_check_every is not None and lag_check_every < 1:
+        raise ConfigError(f"--lag-check takes a frame step of at least 1, got {lag_check_every}")
     cfg, m, warnings = load_drive(inputs, log=log)
+    if lag_check_every is not None and m.truth is None:
+        raise InputError(inputs.drive, "--lag-check needs ground truth, and the drive has none")
     out.mkdir(parents=True, exist_ok=True)
-    comp = compare_methods(m, cfg, progress=True)
+    comp = compare_methods(m, cfg, progress=True, lag_check_every=lag_check_every)
     if m.truth is None:
         _compare_without_truth(out, m, comp, cfg, log)
         return warnings

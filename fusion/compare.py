@@ -40,9 +40,12 @@ def compare_methods(
     *,
     methods: tuple[str, ...] | None = None,
     progress: bool = False,
+    lag_check_every: int | None = None,
 ) -> Comparison:
     """Run the methods that the measurements allow (GPS methods need fixes, and so on);
-    ``fused_isam2`` brings its fixed-lag and end-of-drive outputs with it."""
+    ``fused_isam2`` brings its fixed-lag and end-of-drive outputs with it. With
+    ``lag_check_every``, also the batch solve of the data each online lag had, at every that many
+    frames (:mod:`fusion.lag_check`, in ``extra["lag_check"]``)."""
     have_gps, have_cv = m.gps_t.size > 0, m.cv_frame.size > 0
     want = set(
         methods
@@ -52,7 +55,9 @@ def compare_methods(
     cov: dict[str, np.ndarray | None] = {}
     steps, batch_s, ekf_ms = np.zeros(0), float("nan"), float("nan")
     extra: dict = {}
-    bar = _bar(progress, len(want))
+    from tqdm import tqdm
+
+    bar = tqdm(total=len(want), desc="methods", unit="method", disable=not progress)
     if "gps" in want and have_gps:
         poses["gps"], cov["gps"] = gps_only(m)
         bar.update()
@@ -95,23 +100,12 @@ def compare_methods(
         extra["ekf_rejected_crossview"] = e.rejected_crossview
         bar.update(2)
     bar.close()
+    if lag_check_every is not None:
+        from .lag_check import batch_so_far
+
+        lags = [0.0, *cfg.isam2.output_lags_s]
+        extra["lag_check"] = batch_so_far(m, cfg, lags, lag_check_every, progress=progress)
     return Comparison(poses, cov, steps, batch_s, ekf_ms, extra)
-
-
-class _NoBar:
-    def update(self, n: int = 1) -> None:
-        pass
-
-    def close(self) -> None:
-        pass
-
-
-def _bar(progress: bool, total: int):
-    if not progress:
-        return _NoBar()
-    from tqdm import tqdm
-
-    return tqdm(total=total, desc="methods", unit="method")
 
 
 def comparison_metrics(m: Measurements, comp: Comparison) -> dict:
@@ -121,6 +115,10 @@ def comparison_metrics(m: Measurements, comp: Comparison) -> dict:
         raise SatfuseError(f"drive {m.name} has no ground truth: accuracy cannot be measured")
     methods = {k: (comp.poses[k], comp.cov.get(k)) for k in comp.poses}
     out = build_metrics(m.name, m.truth, methods, comp.isam2_step_ms, comp.batch_s, m.datum)
+    if "lag_check" in comp.extra:
+        from .lag_check import lag_check_metrics
+
+        out["lag_check"] = lag_check_metrics(comp.extra["lag_check"], m.truth, methods)
     return out
 
 

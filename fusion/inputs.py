@@ -93,6 +93,30 @@ class Measurements:
             cv_score=np.zeros(0),
         )
 
+    def up_to(self, t_s: float) -> Measurements:
+        """What an online method has received by time ``t_s``: the frames up to it, their
+        odometry, cross-view rows and the fixes whose own time is not later."""
+        n = max(1, int(np.searchsorted(self.t_s, t_s + 1e-9, side="right")))
+        g = (self.gps_frame < n) & (self.gps_t <= t_s + 1e-9)
+        c = self.cv_frame < n
+        return _replace(
+            self,
+            t_s=self.t_s[:n],
+            odo_T=self.odo_T[: n - 1],
+            odo_cov=self.odo_cov[: n - 1],
+            odo_bridged=self.odo_bridged[: n - 1],
+            gps_t=self.gps_t[g],
+            gps_xy=self.gps_xy[g],
+            gps_sigma_m=self.gps_sigma_m[g],
+            gps_frame=self.gps_frame[g],
+            gps_delta=self.gps_delta[g],
+            cv_frame=self.cv_frame[c],
+            cv_pose=self.cv_pose[c],
+            cv_cov=self.cv_cov[c],
+            cv_score=self.cv_score[c],
+            truth=None if self.truth is None else self.truth[:n],
+        )
+
     def without_gps(self) -> Measurements:
         return _replace(
             self,

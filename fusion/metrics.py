@@ -28,8 +28,12 @@ metrics.json::
                         "coverage_95": float,
                         "consistency": {"coverage": {"50","68","95","99"},
                                         "nees_mean", "nees_median", "frames": int}}},
-     "timing": {"isam2_step_ms": {"p50","p99"}, "batch_s": float}}
+     "timing": {"isam2_step_ms": {"p50","p99"}, "batch_s": float},
+     "lag_check": {"frames", "every", "fused_batch": ENTRY,          (compare --lag-check)
+                   "lags_s": {LAG: {"frames", "online_method", "online": ENTRY,
+                                    "batch_so_far": ENTRY, "fused_batch": ENTRY}}}}
 
+ENTRY is a method's object as under "methods", on the sampled frames (fusion/lag_check.py).
 NAME is one of :data:`METHODS` or an online fixed-lag output ``fused_isam2_lag<S>s``
 (``S`` the lag in seconds, ``%g``-formatted: ``fused_isam2_lag2s``, ``fused_isam2_lag0.5s``;
 :func:`lag_method_name`).
@@ -423,31 +427,38 @@ def check_schema(metrics: dict) -> list[str]:
         "yaw_error_deg": {"mean", "median"},
         "yaw_recall": {"1deg", "3deg", "5deg"},
     }
-    for name, m in (metrics.get("methods") or {}).items():
+    entries = [(f"methods.{n}", m) for n, m in (metrics.get("methods") or {}).items()]
+    for name in metrics.get("methods") or {}:
         if not is_known_method(name):
             problems.append(f"methods.{name}: not a known method")
+    check = metrics.get("lag_check")
+    if check is not None:
+        entries += [("lag_check.fused_batch", check.get("fused_batch") or {})]
+        for lag, e in (check.get("lags_s") or {}).items():
+            entries += [(f"lag_check.lags_s.{lag}.{k}", e[k]) for k in e if isinstance(e[k], dict)]
+    for where, m in entries:
         for k, sub in want.items():
             if set((m.get(k) or {}).keys()) != sub:
-                problems.append(f"methods.{name}.{k}: keys differ from {sorted(sub)}")
+                problems.append(f"{where}.{k}: keys differ from {sorted(sub)}")
         extra = set(m) - set(want) - {"coverage_95", "consistency"}
         if extra:
-            problems.append(f"methods.{name}: unexpected keys {sorted(extra)}")
+            problems.append(f"{where}: unexpected keys {sorted(extra)}")
         if "consistency" in m:
-            problems += _consistency_problems(name, m)
+            problems += _consistency_problems(where, m)
         for k in ("lateral_recall", "longitudinal_recall", "yaw_recall"):
             for v in (m.get(k) or {}).values():
                 if v is not None and not 0.0 <= v <= 1.0:
-                    problems.append(f"methods.{name}.{k}: {v} outside [0, 1]")
+                    problems.append(f"{where}.{k}: {v} outside [0, 1]")
     t = metrics.get("timing") or {}
     if set((t.get("isam2_step_ms") or {}).keys()) != {"p50", "p99"} or "batch_s" not in t:
         problems.append("timing: expected isam2_step_ms {p50, p99} and batch_s")
     return problems
 
 
-def _consistency_problems(name: str, m: dict) -> list[str]:
+def _consistency_problems(where_m: str, m: dict) -> list[str]:
     """Problems of one method's ``consistency`` block (and its agreement with coverage_95)."""
     c = m["consistency"]
-    where = f"methods.{name}.consistency"
+    where = f"{where_m}.consistency"
     if not isinstance(c, dict):
         return [f"{where}: not an object"]
     problems = []

@@ -337,6 +337,10 @@ def write_report(out: Path, m: Measurements, comp: Comparison, metrics: dict) ->
             *consistency,
             "",
         ]
+    if "lag_check" in metrics:
+        from .lag_check import lag_check_lines
+
+        lines += lag_check_lines(metrics["lag_check"])
     lines += inputs_lines(m, comp)
     lines += ["", "## Plots", ""] + [f"![{p.stem}]({p.name})" for p in pngs]
     path = out / "report.md"

@@ -96,13 +96,11 @@ def test_tracker_with_offset_is_the_batch_of_the_data_so_far():
     so far, and the end-of-drive answer is the batch one. Rows every other frame; no
     kernel, so that the batch's Huber-then-Cauchy stages are not what differs (with Cauchy
     the answers differ by up to 6 cm on this drive, with Huber by 1.5 cm)."""
-    from tests.test_fusion_tracker import _truncate
-
     cfg = _cfg(True, kernel="none", relinearize_threshold=1e-4)
     m = _offset_drive(300, 4, every=2)
     tr = replay(m, cfg, covariance=False)
     for i in (40, 151, 299):
-        batch = smooth(_truncate(m, i), cfg, marginals=False).poses[-1]
+        batch = smooth(m.up_to(float(m.t_s[i])), cfg, marginals=False).poses[-1]
         assert np.hypot(*(tr.filter_poses[i, :2] - batch[:2])) < 0.005, i
     full = smooth(m, cfg, marginals=False).poses
     assert np.abs(tr.final_poses[:, :2] - full[:, :2]).max() < 0.005

@@ -114,7 +114,6 @@ def test_online_chain_matches_the_batch():
     frame comes) gives the batch answer at the end, and each filtering answer is the
     batch answer of the data so far; with alignment segments too. The unaries are tight
     enough here (0.3 m) to move the answer away from the random-walk model's."""
-    from tests.test_fusion_tracker import _truncate
 
     def cfg_of(model: str, **gm) -> FusionConfig:
         d = _cfg(model, sigma_m=0.3, **gm).model_dump()
@@ -131,7 +130,7 @@ def test_online_chain_matches_the_batch():
         assert np.hypot(*(batch[:, :2] - rw[:, :2]).T).max() > 0.05, gm  # the model acts
         assert np.hypot(*(tr.final_poses[:, :2] - batch[:, :2]).T).max() < 0.005, gm
         for i in (30, 60, 155):
-            b = smooth(_truncate(m, i), cfg, marginals=False).poses[-1]
+            b = smooth(m.up_to(float(m.t_s[i])), cfg, marginals=False).poses[-1]
             assert np.hypot(*(tr.filter_poses[i, :2] - b[:2])) < 0.02, (gm, i)
 
 

@@ -28,29 +28,6 @@ def _cfg(gate: bool = True, **isam2) -> FusionConfig:
     return FusionConfig.model_validate(d, strict=False)
 
 
-def _truncate(m, i: int):
-    """The measurements of frames 0..i: what a filter has seen at frame i."""
-    g = (m.gps_frame <= i) & (m.gps_t <= m.t_s[i] + 1e-9)
-    cv = m.cv_frame <= i
-    return replace(
-        m,
-        t_s=m.t_s[: i + 1],
-        odo_T=m.odo_T[:i],
-        odo_cov=m.odo_cov[:i],
-        odo_bridged=m.odo_bridged[:i],
-        gps_t=m.gps_t[g],
-        gps_xy=m.gps_xy[g],
-        gps_sigma_m=m.gps_sigma_m[g],
-        gps_frame=m.gps_frame[g],
-        gps_delta=m.gps_delta[g],
-        cv_frame=m.cv_frame[cv],
-        cv_pose=m.cv_pose[cv],
-        cv_cov=m.cv_cov[cv],
-        cv_score=m.cv_score[cv],
-        truth=m.truth[: i + 1],
-    )
-
-
 def test_isam2_final_matches_batch_and_filter_is_close():
     cfg = _cfg(gate=False)  # the gate leaves rows out that the batch keeps
     m = synthetic_measurements(600, seed=5, cfg=cfg)
@@ -138,7 +115,7 @@ def test_filtering_answer_is_the_batch_answer_of_the_data_so_far():
     m = synthetic_measurements(320, seed=12, cfg=cfg, crossview_preset=None)
     tr = replay(m, cfg, covariance=False)
     for i in (30, 60, 155, 319):
-        batch = smooth(_truncate(m, i), cfg, marginals=False).poses[-1]
+        batch = smooth(m.up_to(float(m.t_s[i])), cfg, marginals=False).poses[-1]
         assert np.hypot(*(tr.filter_poses[i, :2] - batch[:2])) < 0.02, i
 
 
@@ -242,7 +219,7 @@ def test_fixed_lag_outputs_are_the_batch_answer_of_the_data_up_to_then():
     for lag in (1.0, 3.0):
         for j in (20, 100, 250):
             due = int(np.searchsorted(m.t_s, m.t_s[j] + lag - 1e-9))
-            batch = smooth(_truncate(m, due), cfg, marginals=False).poses[j]
+            batch = smooth(m.up_to(float(m.t_s[due])), cfg, marginals=False).poses[j]
             assert np.hypot(*(tr.lag_poses[lag][j, :2] - batch[:2])) < 0.02, (lag, j)
         tail = m.t_s > m.t_s[-1] - lag + 1e-9
         assert np.allclose(tr.lag_poses[lag][tail], tr.final_poses[tail])

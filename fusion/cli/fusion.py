@@ -113,6 +113,16 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="also write each TUM file of --out (every method, the truth) for map viewers: "
         "geojson, kml, gpx, csv, comma-separated (as `satfuse export` does)",
     )
+    p.add_argument(
+        "--lag-check",
+        type=int,
+        default=None,
+        metavar="N",
+        help="at every N-th frame, also solve the batch of only the data received by each "
+        "online lag's time, beside the online answer: whether it is behind the data or "
+        "behind the tracker (one batch solve per frame and lag; report.md and "
+        "metrics.json's lag_check)",
+    )
     p.set_defaults(func=cmd_compare)
 
     p = sub.add_parser(
@@ -281,7 +291,7 @@ def cmd_compare(args) -> int:
     from fusion.export import export_folder, parse_formats
 
     formats = parse_formats(args.export) if args.export is not None else ()
-    warnings = compare_drive(drive_inputs(args), args.out)
+    warnings = compare_drive(drive_inputs(args), args.out, lag_check_every=args.lag_check)
     if formats:
         paths = export_folder(args.out, formats)
         print(f"-> {len(paths)} files ({', '.join(formats)}) in {args.out}")

@@ -1,16 +1,16 @@
 # Fusion preset 'network': its sensor noise models fitted by `satfuse fit-noise` on 7 drive(s) with ground truth; every other setting from the preset 'default'.
 # Made by: satfuse fit-noise --drive data/ds10k/raw_data/2026_05_04/2026_05_04_drive_0003_sync data/ds10k/raw_data/2026_05_05/2026_05_05_drive_0003_sync data/ds10k/raw_data/2026_05_06/2026_05_06_drive_0003_sync data/ds10k/raw_data/2026_05_07/2026_05_07_drive_0003_sync data/ds10k/raw_data/2026_05_08/2026_05_08_drive_0003_sync data/ds10k/raw_data/2026_05_09/2026_05_09_drive_0003_sync data/ds10k/raw_data/2026_05_10/2026_05_10_drive_0003_sync --sidecars data/ds10k/side/2026_05_04_drive_0003_sync data/ds10k/side/2026_05_05_drive_0003_sync data/ds10k/side/2026_05_06_drive_0003_sync data/ds10k/side/2026_05_07_drive_0003_sync data/ds10k/side/2026_05_08_drive_0003_sync data/ds10k/side/2026_05_09_drive_0003_sync data/ds10k/side/2026_05_10_drive_0003_sync --base default --name network --checkpoint checkpoints/cpu-small.pt --error-model ar1_chain --out configs/fusion/network.yaml
-# On 2026-12-18T18:09:41Z, satfuse 0.5.0.
+# On 2026-12-23T20:13:01Z, satfuse 0.6.0.
 # Do not edit by hand: re-run the command (provenance.figures holds the measurements behind each number).
 name: network
 crossview:
   kernel: cauchy
-  kernel_threshold: 3.155
-  cov_scale: {longitudinal: 0.9858, lateral: 0.3848, yaw: 0.0006261}
+  kernel_threshold: 3.336
+  cov_scale: {longitudinal: 1.118, lateral: 0.3594, yaw: 0.0006391}
   cov_power: {longitudinal: 0.65, lateral: 0.0, yaw: 0.0}
-  claim_correlation: 0.7
+  claim_correlation: 0.75
   min_score: 0.0
-  error_correlation_s: {longitudinal: 1.54, lateral: 2.087, yaw: 1.871}
+  error_correlation_s: {longitudinal: 1.271, lateral: 2.193, yaw: 1.715}
   error_model: ar1_chain
   bias:
     enabled: false
@@ -25,15 +25,15 @@ gps:
   kernel: huber
   kernel_threshold: 3.0
   default_sigma_m: 2.83
-  sigma_scale: 1.033
+  sigma_scale: 0.9485
   attach_max_dt_s: 0.15
   max_speed_mps: 60.0
   dropout_gap_s: 3.0
-  bias: {enabled: true, tau_s: 60.0, sigma_m: 2.205, variance_fraction: 0.5}
+  bias: {enabled: true, tau_s: 60.0, sigma_m: 1.912, variance_fraction: 0.5}
 odometry:
-  sigma_long_m: [0.002823, 0.09613]
-  sigma_lat_m: [0.001, 0.0001662]
-  sigma_yaw_rad: [0.001515, 0.0, 0.0]
+  sigma_long_m: [0.01121, 0.08574]
+  sigma_lat_m: [0.001, 0.0009212]
+  sigma_yaw_rad: [0.0009482, 0.0007622, 0.0]
   T_body_sensor: [0.0, 0.0, 0.0]
   max_sample_gap_s: 0.5
   bridge_sigma_mps: 3.0
@@ -94,8 +94,8 @@ provenance:
     data/ds10k/side/2026_05_08_drive_0003_sync data/ds10k/side/2026_05_09_drive_0003_sync data/ds10k/side/2026_05_10_drive_0003_sync
     --base default --name network --checkpoint checkpoints/cpu-small.pt --error-model ar1_chain --out
     configs/fusion/network.yaml
-  date_utc: '2026-12-18T18:09:41Z'
-  satfuse_version: 0.5.0
+  date_utc: '2026-12-23T20:13:01Z'
+  satfuse_version: 0.6.0
   base: default
   checkpoint: checkpoints/cpu-small.pt
   checkpoint_sha256: fdb31e325169e85da9584ae1cd18e507e29ebd887b19ac74f04e954af2ff03e7
@@ -128,21 +128,21 @@ provenance:
       crossview: null
       vo: null
       frames: 250
-      crossview_rows: 2
+      crossview_rows: 6
       gps_fixes: 25
     - drive: data/ds10k/raw_data/2026_05_07/2026_05_07_drive_0003_sync
       sidecars: data/ds10k/side/2026_05_07_drive_0003_sync
       crossview: null
       vo: null
       frames: 250
-      crossview_rows: 82
+      crossview_rows: 83
       gps_fixes: 25
     - drive: data/ds10k/raw_data/2026_05_08/2026_05_08_drive_0003_sync
       sidecars: data/ds10k/side/2026_05_08_drive_0003_sync
       crossview: null
       vo: null
       frames: 250
-      crossview_rows: 17
+      crossview_rows: 41
       gps_fixes: 25
     - drive: data/ds10k/raw_data/2026_05_09/2026_05_09_drive_0003_sync
       sidecars: data/ds10k/side/2026_05_09_drive_0003_sync
@@ -160,31 +160,31 @@ provenance:
       gps_fixes: 25
     crossview:
       drives: 7
-      rows: 821
+      rows: 850
       cov_scale:
-        value: {longitudinal: 0.9858, lateral: 0.3848, yaw: 0.0006261}
+        value: {longitudinal: 1.118, lateral: 0.3594, yaw: 0.0006391}
         rule: 'per axis (vehicle frame of the true pose): s = mean(e^2 / C^p), C the claimed variance
           and p cov_power, over the rows that are not gross failures; those found with the core (s with
           median(e^2 / (s C^p + floor)) = 0.454936, chi-square 1 dof median), iterated until the set settles'
-        core: {longitudinal: 0.681, lateral: 0.3404, yaw: 0.0003432}
-        all_rows_core: {longitudinal: 0.681, lateral: 0.3404, yaw: 0.0003432}
+        core: {longitudinal: 0.6072, lateral: 0.321, yaw: 0.0003511}
+        all_rows_core: {longitudinal: 0.6072, lateral: 0.321, yaw: 0.0003511}
         iterations: 1
       cov_power:
         value: {longitudinal: 0.65, lateral: 0.0, yaw: 0.0}
         rule: per axis, the power p in 0..1 (step 0.05) of the claimed variance with the highest Gaussian
           likelihood of the rows that are not gross failures, variance s C^p + floor with s from mean(e^2
           / (s C^p + floor)) = 1
-        neg_log_likelihood: {longitudinal: 914.367, lateral: 18.432, yaw: -2617.34}
-        neg_log_likelihood_at_1: {longitudinal: 984.907, lateral: 695.727, yaw: -1960.74}
-        neg_log_likelihood_at_0: {longitudinal: 1141.9, lateral: 18.432, yaw: -2617.34}
+        neg_log_likelihood: {longitudinal: 1066.97, lateral: -9.8928, yaw: -2701.08}
+        neg_log_likelihood_at_1: {longitudinal: 1145.94, lateral: 687.128, yaw: -2010.22}
+        neg_log_likelihood_at_0: {longitudinal: 1336.14, lateral: -9.8928, yaw: -2701.08}
       claim_correlation:
-        value: 0.7
+        value: 0.75
         rule: the factor on the claim's correlation coefficients between the axes, in 0..1, with the highest
           3-dof Gaussian likelihood of the rows that are not gross failures under the fitted scale and
           power
-        neg_log_likelihood: -1925.85
-        neg_log_likelihood_at_1: -1240.77
-        neg_log_likelihood_at_0: -1675.83
+        neg_log_likelihood: -1902.78
+        neg_log_likelihood_at_1: -1295.43
+        neg_log_likelihood_at_0: -1630.69
       gross_failures:
         rule: 3-dof squared Mahalanobis distance under the fitted covariance above 10 x 16.27 (ten times
           the core's chi-square 3 dof 99.9 % bound)
@@ -192,50 +192,50 @@ provenance:
         share: 0.0
         median_m: null
       kernel_threshold:
-        value: 3.155
+        value: 3.336
         rule: 95% quantile of the whitened distance sqrt(d2) of the rows that are not gross failures (the
           fitted covariance)
       error_correlation_s:
-        value: {longitudinal: 1.54, lateral: 2.087, yaw: 1.871}
+        value: {longitudinal: 1.271, lateral: 2.193, yaw: 1.715}
         rule: AR(1) time with the integrated autocorrelation time (fusion.metrics.integrated_correlation_s)
           of the signed errors divided by their modelled sigma sqrt(s C^p + floor), rows that are not
           gross failures, on each drive's frame grid
-        integrated_s: {longitudinal: 1.54, lateral: 2.087, yaw: 1.871}
-        e_folding_s: {longitudinal: 0.7828, lateral: 0.9099, yaw: 1.065}
+        integrated_s: {longitudinal: 1.271, lateral: 2.193, yaw: 1.715}
+        e_folding_s: {longitudinal: 0.7523, lateral: 0.6665, yaw: 1.165}
         frame_period_s: 0.0999999
-        rows: 821
+        rows: 850
         e_folding_lower_bounds: []
-      error_mean: {longitudinal: 0.172082, lateral: 0.20185, yaw: -0.00179905}
-      position_error_median_m: 1.23807
+      error_mean: {longitudinal: -0.0122686, lateral: 0.187406, yaw: -0.00218113}
+      position_error_median_m: 1.24223
       per_drive:
       - drive: data/ds10k/raw_data/2026_05_04/2026_05_04_drive_0003_sync
         rows: 180
         failure_share: 0.0
-        core_variance_scale: {longitudinal: 1.04332, lateral: 0.618166, yaw: 0.000353688}
+        core_variance_scale: {longitudinal: 1.1765, lateral: 0.644153, yaw: 0.000306217}
       - drive: data/ds10k/raw_data/2026_05_05/2026_05_05_drive_0003_sync
         rows: 180
         failure_share: 0.0
-        core_variance_scale: {longitudinal: 0.655778, lateral: 0.377296, yaw: 0.000385395}
+        core_variance_scale: {longitudinal: 0.880117, lateral: 0.495169, yaw: 0.000230414}
       - drive: data/ds10k/raw_data/2026_05_06/2026_05_06_drive_0003_sync
-        rows: 2
+        rows: 6
         failure_share: 0.0
-        core_variance_scale: {longitudinal: 0.157674, lateral: 0.852635, yaw: 7.43402e-05}
+        core_variance_scale: {longitudinal: 0.279652, lateral: 0.394431, yaw: 1.19694e-05}
       - drive: data/ds10k/raw_data/2026_05_07/2026_05_07_drive_0003_sync
-        rows: 82
+        rows: 83
         failure_share: 0.0
-        core_variance_scale: {longitudinal: 0.267828, lateral: 0.250337, yaw: 0.000151778}
+        core_variance_scale: {longitudinal: 0.162691, lateral: 0.319529, yaw: 0.00015825}
       - drive: data/ds10k/raw_data/2026_05_08/2026_05_08_drive_0003_sync
-        rows: 17
+        rows: 41
         failure_share: 0.0
-        core_variance_scale: {longitudinal: 0.633329, lateral: 0.11633, yaw: 0.000243565}
+        core_variance_scale: {longitudinal: 0.147943, lateral: 0.209189, yaw: 0.000299536}
       - drive: data/ds10k/raw_data/2026_05_09/2026_05_09_drive_0003_sync
         rows: 180
         failure_share: 0.0
-        core_variance_scale: {longitudinal: 0.659026, lateral: 0.0995676, yaw: 0.000492253}
+        core_variance_scale: {longitudinal: 0.379626, lateral: 0.133395, yaw: 0.000428331}
       - drive: data/ds10k/raw_data/2026_05_10/2026_05_10_drive_0003_sync
         rows: 180
         failure_share: 0.0
-        core_variance_scale: {longitudinal: 0.691658, lateral: 0.653914, yaw: 0.000458021}
+        core_variance_scale: {longitudinal: 0.690908, lateral: 0.474876, yaw: 0.000636721}
     gps:
       drives: 7
       fixes: 175
@@ -246,50 +246,50 @@ provenance:
       fix_period_s: 1.0
       longest_drive_s: 24.0
       total_sigma_m:
-        value: 2.92267
+        value: 2.68416
         rule: s^2 = mean(e^2) over both axes; sigma_scale = s / median(reported sigma_h); default_sigma_m
           = that median
       reported_sigma_median_m: 2.83
       white_sigma_m:
-        value: 1.91832
+        value: 1.88388
         rule: 's_w^2: the intercept of g(L) = s_w^2 + s_b^2 (1 - exp(-L dt / tau)), weighted (pairs /
           g^2) least squares over the lags L >= 1 with >= 20 pairs of fixes; fusion.graph FactorFactory.split_sigma
           gives it back from the written values'
       bias_sigma_m:
-        value: 2.205
+        value: 1.912
         rule: s_b^2 = s^2 - s_w^2, clipped to [0.01, 0.96] of s^2
         clipped: false
-        variogram_sill: 2.64053
+        variogram_sill: 4.1224
       tau_s:
         value: 60.0
         source: 'base: the variogram does not level off over the lags measured (longest 24 s)'
         fitted_but_not_used: 250.0
       autocovariance_m2:
-      - {lag_s: 0.0, pairs: 175, C: 8.542, variogram: 0.0}
-      - {lag_s: 1.0, pairs: 168, C: 4.54935, variogram: 3.97889}
-      - {lag_s: 2.0, pairs: 161, C: 4.79134, variogram: 3.73134}
-      - {lag_s: 3.0, pairs: 154, C: 4.42644, variogram: 4.08549}
-      - {lag_s: 4.0, pairs: 147, C: 4.65354, variogram: 3.87704}
-      - {lag_s: 5.0, pairs: 140, C: 4.80607, variogram: 3.67957}
-      - {lag_s: 6.0, pairs: 133, C: 4.77704, variogram: 3.72668}
-      - {lag_s: 7.0, pairs: 126, C: 4.98354, variogram: 3.37715}
-      - {lag_s: 8.0, pairs: 119, C: 4.69834, variogram: 3.6313}
-      - {lag_s: 9.0, pairs: 112, C: 4.16188, variogram: 4.15451}
-      - {lag_s: 10.0, pairs: 105, C: 4.62079, variogram: 3.77466}
-      - {lag_s: 11.0, pairs: 98, C: 4.2677, variogram: 4.31476}
-      - {lag_s: 12.0, pairs: 91, C: 4.52019, variogram: 4.09961}
-      - {lag_s: 13.0, pairs: 84, C: 4.34505, variogram: 4.11266}
-      - {lag_s: 14.0, pairs: 77, C: 4.75703, variogram: 3.73347}
-      - {lag_s: 15.0, pairs: 70, C: 4.82428, variogram: 3.93754}
-      - {lag_s: 16.0, pairs: 63, C: 3.97161, variogram: 4.97145}
-      - {lag_s: 17.0, pairs: 56, C: 4.00601, variogram: 4.98724}
-      - {lag_s: 18.0, pairs: 49, C: 3.7793, variogram: 5.22892}
-      - {lag_s: 19.0, pairs: 42, C: 4.84318, variogram: 3.82003}
-      - {lag_s: 20.0, pairs: 35, C: 4.89435, variogram: 3.87304}
-      - {lag_s: 21.0, pairs: 28, C: 4.76161, variogram: 3.84032}
-      - {lag_s: 22.0, pairs: 21, C: 3.30956, variogram: 5.45288}
-      - {lag_s: 23.0, pairs: 14, C: 4.2846, variogram: 4.47947}
-      - {lag_s: 24.0, pairs: 7, C: 4.59698, variogram: 4.27525}
+      - {lag_s: 0.0, pairs: 175, C: 7.20473, variogram: 0.0}
+      - {lag_s: 1.0, pairs: 168, C: 3.17884, variogram: 3.92437}
+      - {lag_s: 2.0, pairs: 161, C: 3.16856, variogram: 3.90439}
+      - {lag_s: 3.0, pairs: 154, C: 2.90827, variogram: 4.1109}
+      - {lag_s: 4.0, pairs: 147, C: 3.09001, variogram: 3.92734}
+      - {lag_s: 5.0, pairs: 140, C: 3.23359, variogram: 3.69054}
+      - {lag_s: 6.0, pairs: 133, C: 3.1929, variogram: 3.75466}
+      - {lag_s: 7.0, pairs: 126, C: 3.45197, variogram: 3.36198}
+      - {lag_s: 8.0, pairs: 119, C: 3.04791, variogram: 3.76006}
+      - {lag_s: 9.0, pairs: 112, C: 2.44573, variogram: 4.36722}
+      - {lag_s: 10.0, pairs: 105, C: 2.93427, variogram: 4.09132}
+      - {lag_s: 11.0, pairs: 98, C: 2.48954, variogram: 4.69276}
+      - {lag_s: 12.0, pairs: 91, C: 2.83795, variogram: 4.35285}
+      - {lag_s: 13.0, pairs: 84, C: 2.8407, variogram: 4.37913}
+      - {lag_s: 14.0, pairs: 77, C: 3.07689, variogram: 4.15638}
+      - {lag_s: 15.0, pairs: 70, C: 3.13636, variogram: 4.33708}
+      - {lag_s: 16.0, pairs: 63, C: 2.48815, variogram: 5.41307}
+      - {lag_s: 17.0, pairs: 56, C: 2.24311, variogram: 5.80474}
+      - {lag_s: 18.0, pairs: 49, C: 2.39856, variogram: 5.81103}
+      - {lag_s: 19.0, pairs: 42, C: 3.59938, variogram: 4.41972}
+      - {lag_s: 20.0, pairs: 35, C: 3.36624, variogram: 4.96088}
+      - {lag_s: 21.0, pairs: 28, C: 3.21381, variogram: 4.97467}
+      - {lag_s: 22.0, pairs: 21, C: 2.14284, variogram: 6.42263}
+      - {lag_s: 23.0, pairs: 14, C: 1.71132, variogram: 7.00894}
+      - {lag_s: 24.0, pairs: 7, C: 1.74476, variogram: 7.89651}
     odometry:
       rule: 'per axis, sigma_i = a + b d_i (+ c |turn_i| for yaw), a, b, c >= 0, d and turn from the odometry''s
         own motion: least squares on variance, each overlapping window of [1, 5, 10, 20, 50] frames within
@@ -301,28 +301,28 @@ provenance:
       windows:
       - frames: 1
         windows: 1743
-        observed_sigma: {longitudinal: 0.012087, lateral: 0.000248155, yaw: 0.000453795}
-        model_sigma: {longitudinal: 0.0746627, lateral: 0.00110922, yaw: 0.001515}
+        observed_sigma: {longitudinal: 0.0116955, lateral: 0.000253869, yaw: 0.00044595}
+        model_sigma: {longitudinal: 0.0744126, lateral: 0.00163534, yaw: 0.00147126}
       - frames: 5
         windows: 1715
-        observed_sigma: {longitudinal: 0.0587928, lateral: 0.000764082, yaw: 0.00160634}
-        model_sigma: {longitudinal: 0.167394, lateral: 0.0024817, yaw: 0.00338764}
+        observed_sigma: {longitudinal: 0.0569161, lateral: 0.000823264, yaw: 0.00159475}
+        model_sigma: {longitudinal: 0.166828, lateral: 0.00366338, yaw: 0.00329544}
       - frames: 10
         windows: 1680
-        observed_sigma: {longitudinal: 0.116785, lateral: 0.00125092, yaw: 0.00269348}
-        model_sigma: {longitudinal: 0.237548, lateral: 0.00351227, yaw: 0.00479085}
+        observed_sigma: {longitudinal: 0.11331, lateral: 0.001406, yaw: 0.00267062}
+        model_sigma: {longitudinal: 0.236733, lateral: 0.00519309, yaw: 0.00467083}
       - frames: 20
         windows: 1610
-        observed_sigma: {longitudinal: 0.232702, lateral: 0.00209598, yaw: 0.0048762}
-        model_sigma: {longitudinal: 0.338337, lateral: 0.00497472, yaw: 0.00677529}
+        observed_sigma: {longitudinal: 0.22693, lateral: 0.00243139, yaw: 0.00483297}
+        model_sigma: {longitudinal: 0.337142, lateral: 0.00738001, yaw: 0.00663582}
       - frames: 50
         windows: 1400
-        observed_sigma: {longitudinal: 0.578561, lateral: 0.00432997, yaw: 0.0113955}
-        model_sigma: {longitudinal: 0.547208, lateral: 0.00789836, yaw: 0.0107127}
+        observed_sigma: {longitudinal: 0.57422, lateral: 0.00525372, yaw: 0.0113258}
+        model_sigma: {longitudinal: 0.544627, lateral: 0.0118282, yaw: 0.010626}
       yaw_turn_term:
         source: fitted
-        turn_rms_rad: 0.0128577
-        unexplained_by_distance: 0.99463
+        turn_rms_rad: 0.0128836
+        unexplained_by_distance: 0.995056
       floored:
         axes:
         - lateral

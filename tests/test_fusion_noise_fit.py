@@ -188,9 +188,24 @@ def test_fit_recovers_the_simulated_noise(drives, fitted):
         first = of["windows"][0]
         assert first["model_sigma"][axis] > first["observed_sigma"][axis]
     assert all(v >= 0 for v in (*o.sigma_long_m, *o.sigma_lat_m, *o.sigma_yaw_rad))
-    assert "scale_calibration" in of  # the default base calibrates: its sigma is kept
+    # The default base calibrates the scale: the calibrated motions' sigma is fitted too, on
+    # the motions as the batch's calibration leaves them, and right at the longest horizon.
     base = load_fusion_config("default")
-    assert o.scale_calibration == base.odometry.scale_calibration
+    cal, cf = o.scale_calibration, of["scale_calibration"]
+    assert cal.sigma_long_m != base.odometry.scale_calibration.sigma_long_m
+    assert all(v >= 0 for v in cal.sigma_long_m)
+    assert len(cf["median_scale_per_drive"]) == len(drives)
+    # The calibration finds each drive's drawn scale error (the scale undoes speed_scale).
+    drawn = np.array([d[1].speed_scale for d in drives])
+    left = np.array(cf["median_scale_per_drive"]) * drawn - 1.0
+    assert np.sqrt(np.mean(left**2)) < 0.5 * np.sqrt(np.mean((drawn - 1.0) ** 2))
+    cal_long = cf["windows"][-1]
+    assert cal_long["frames"] == 50
+    assert cal_long["model_sigma_m"] == pytest.approx(cal_long["observed_sigma_m"], rel=0.2)
+    assert cal_long["observed_sigma_m"] < long_w["observed_sigma"]["longitudinal"]
+    assert cal.model_dump(exclude={"sigma_long_m"}) == base.odometry.scale_calibration.model_dump(
+        exclude={"sigma_long_m"}
+    )
     # Everything the fit does not touch is the base's.
     assert cfg.solver == base.solver and cfg.isam2 == base.isam2
     assert cfg.crossview.kernel == base.crossview.kernel and cfg.gps.kernel == base.gps.kernel

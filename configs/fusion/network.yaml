@@ -1,6 +1,6 @@
 # Fusion preset 'network': its sensor noise models fitted by `satfuse fit-noise` on 7 drive(s) with ground truth; every other setting from the preset 'default'.
 # Made by: satfuse fit-noise --drive data/ds10k/raw_data/2026_05_04/2026_05_04_drive_0003_sync data/ds10k/raw_data/2026_05_05/2026_05_05_drive_0003_sync data/ds10k/raw_data/2026_05_06/2026_05_06_drive_0003_sync data/ds10k/raw_data/2026_05_07/2026_05_07_drive_0003_sync data/ds10k/raw_data/2026_05_08/2026_05_08_drive_0003_sync data/ds10k/raw_data/2026_05_09/2026_05_09_drive_0003_sync data/ds10k/raw_data/2026_05_10/2026_05_10_drive_0003_sync --sidecars data/ds10k/side/2026_05_04_drive_0003_sync data/ds10k/side/2026_05_05_drive_0003_sync data/ds10k/side/2026_05_06_drive_0003_sync data/ds10k/side/2026_05_07_drive_0003_sync data/ds10k/side/2026_05_08_drive_0003_sync data/ds10k/side/2026_05_09_drive_0003_sync data/ds10k/side/2026_05_10_drive_0003_sync --base default --name network --checkpoint checkpoints/cpu-small.pt --error-model ar1_chain --out configs/fusion/network.yaml
-# On 2026-12-23T20:13:01Z, satfuse 0.6.0.
+# On 2026-12-23T20:26:39Z, satfuse 0.6.0.
 # Do not edit by hand: re-run the command (provenance.figures holds the measurements behind each number).
 name: network
 crossview:
@@ -47,7 +47,7 @@ odometry:
     min_chord_m: 0.5
     update_every_frames: 10
     max_deviation: 0.05
-    sigma_long_m: [0.02, 0.02]
+    sigma_long_m: [0.02692, 0.03087]
     batch: true
     online: true
   error_model: random_walk
@@ -94,7 +94,7 @@ provenance:
     data/ds10k/side/2026_05_08_drive_0003_sync data/ds10k/side/2026_05_09_drive_0003_sync data/ds10k/side/2026_05_10_drive_0003_sync
     --base default --name network --checkpoint checkpoints/cpu-small.pt --error-model ar1_chain --out
     configs/fusion/network.yaml
-  date_utc: '2026-12-23T20:13:01Z'
+  date_utc: '2026-12-23T20:26:39Z'
   satfuse_version: 0.6.0
   base: default
   checkpoint: checkpoints/cpu-small.pt
@@ -328,5 +328,14 @@ provenance:
         - lateral
         rule: 'a at least [0.001, 0.001, 0.0001] (m, m, rad): a zero sigma would make a factor''s information
           infinite'
-      scale_calibration: 'scale calibration is enabled in the base: the calibrated along-track sigma scale_calibration.sigma_long_m
-        [0.02, 0.02] is kept from it (it belongs to motions after calibration)'
+      scale_calibration:
+        rule: 'the batch''s calibration on each drive (its first pass: the fitted preset, Huber, no calibration;
+          fusion.calibration.batch_scale), then sigma = a + b d on the calibrated motions'' along-track
+          error, as for the raw motions'
+        median_scale_per_drive: [1.01, 0.9999, 0.9972, 1.008, 0.9987, 0.9877, 0.9942]
+        windows:
+        - {frames: 1, observed_sigma_m: 0.00805121, model_sigma_m: 0.0483633}
+        - {frames: 5, observed_sigma_m: 0.0377072, model_sigma_m: 0.10836}
+        - {frames: 10, observed_sigma_m: 0.074198, model_sigma_m: 0.153642}
+        - {frames: 20, observed_sigma_m: 0.147463, model_sigma_m: 0.218445}
+        - {frames: 50, observed_sigma_m: 0.370712, model_sigma_m: 0.350597}

@@ -14,7 +14,7 @@ from ..config import FusionConfig, Provenance
 from .common import ODOMETRY_WINDOWS, DriveSource, file_sha256, load_drives, plain_json
 from .crossview import fit_crossview
 from .gps import fit_gps
-from .odometry import fit_odometry
+from .odometry import fit_calibrated_long, fit_odometry
 
 
 def fit_noise(
@@ -74,6 +74,15 @@ def fit_noise(
         data["gps"]["bias"].update(bias)
     if odo_update is not None:
         data["odometry"].update(odo_update)
+        cal = base.odometry.scale_calibration
+        if cal.enabled and cal.sigma_long_m is not None:
+            # The calibrated motions' sigma belongs to the motions as calibrated on these
+            # drives by the preset fitted so far: fitted last.
+            interim = parse_config(data, FusionConfig, source="fitted preset")
+            long, cal_fig = fit_calibrated_long(sources, interim, windows_frames)
+            if long is not None:
+                data["odometry"]["scale_calibration"]["sigma_long_m"] = long
+            odo_fig["scale_calibration"] = cal_fig
     figures = plain_json(
         {
             "inputs": [

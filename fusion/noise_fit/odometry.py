@@ -9,7 +9,15 @@ import numpy as np
 from sequences.frames import between, wrap_angle
 
 from ..config import FusionConfig
-from .common import AXES, MIN_ODOMETRY_WINDOWS, ODOMETRY_FLOOR, Drive, per_axis_dict, round_sig
+from .common import (
+    AXES,
+    MIN_ODOMETRY_WINDOWS,
+    ODOMETRY_FLOOR,
+    Drive,
+    DriveSource,
+    per_axis_dict,
+    round_sig,
+)
 
 
 def _quad_terms(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -149,11 +157,12 @@ def fit_odometry(drives: list[Drive], base: FusionConfig, windows: Sequence[int]
             rows.append((w, n, sq / n, mom / n))
     o = base.odometry
     note = None
-    if o.scale_calibration.enabled:
+    if o.scale_calibration.enabled and o.scale_calibration.sigma_long_m is not None:
         note = (
             "scale calibration is enabled in the base: the calibrated along-track sigma "
             f"scale_calibration.sigma_long_m {list(o.scale_calibration.sigma_long_m or [])} "
-            "is kept from it (it belongs to motions after calibration)"
+            "is kept from it (the drives are too short to fit the raw motions, so the "
+            "calibrated ones are not fitted either)"
         )
     if len(rows) < 2:
         longest = max(e.shape[0] for e in errs)
@@ -224,8 +233,6 @@ def fit_odometry(drives: list[Drive], base: FusionConfig, windows: Sequence[int]
             "a zero sigma would make a factor's information infinite",
         },
     }
-    if note:
-        figures["scale_calibration"] = note
     if o.error_model != "random_walk":
         figures["error_model"] = (
             f"the base's odometry.error_model is {o.error_model}: its "
@@ -233,3 +240,54 @@ def fit_odometry(drives: list[Drive], base: FusionConfig, windows: Sequence[int]
             "between-factor sigmas are fitted"
         )
     return update, figures
+
+
+def fit_calibrated_long(
+    sources: Sequence[DriveSource], cfg: FusionConfig, windows: Sequence[int]
+) -> tuple[list[float] | None, dict]:
+    """The along-track sigma of the motions after the batch's scale calibration
+    (``odometry.scale_calibration.sigma_long_m``): ``(a, b)`` of ``a + b d`` or None, and
+    its figures. ``cfg`` is the preset as fitted so far (its cross-view, GPS and raw
+    odometry figures). Each drive is read as that preset reads it, smoothed as the batch's
+    first pass (Huber, no calibration), its odometry rescaled by
+    :func:`fusion.calibration.batch_scale` of that answer, and the rescaled motions' error
+    against the truth sized as :func:`fit_odometry` sizes the raw ones. How well the scale
+    is calibrated depends on the drive: over a short one, with GPS metres off, the
+    calibrated motions err about as much as the raw ones, and the fitted sigma says so."""
+    from ..calibration import batch_scale, rescale_measurements
+    from ..inputs import load_measurements
+    from ..smoother import smooth
+
+    o = cfg.odometry
+    cal = o.scale_calibration
+    off = o.model_copy(update={"scale_calibration": cal.model_copy(update={"enabled": False})})
+    first = cfg.model_copy(
+        update={"crossview": cfg.crossview.model_copy(update={"kernel": "huber"}), "odometry": off}
+    )
+    drives, scales = [], []
+    for src in sources:
+        m = load_measurements(
+            src.drive, cfg, sidecar_dir=src.sidecars, crossview=src.crossview, vo=src.vo
+        )
+        scale = batch_scale(smooth(m, first, marginals=False).poses, m.odo_T, m.odo_bridged, cal)
+        drives.append(Drive(src, rescale_measurements(m, scale, o)))
+        measured = scale[~np.asarray(m.odo_bridged, bool)]
+        scales.append(float(np.median(measured)) if measured.size else 1.0)
+    update, fig = fit_odometry(drives, cfg.model_copy(update={"odometry": off}), windows)
+    figures = {
+        "rule": "the batch's calibration on each drive (its first pass: the fitted preset, "
+        "Huber, no calibration; fusion.calibration.batch_scale), then sigma = a + b d on the "
+        "calibrated motions' along-track error, as for the raw motions",
+        "median_scale_per_drive": [round_sig(v) for v in scales],
+    }
+    if update is None:
+        return None, {**figures, **fig}
+    figures["windows"] = [
+        {
+            "frames": w["frames"],
+            "observed_sigma_m": w["observed_sigma"]["longitudinal"],
+            "model_sigma_m": w["model_sigma"]["longitudinal"],
+        }
+        for w in fig["windows"]
+    ]
+    return update["sigma_long_m"], figures

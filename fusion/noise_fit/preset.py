@@ -139,6 +139,19 @@ def summary_lines(cfg: FusionConfig, figures: dict) -> list[str]:
             )
     else:
         out.append(f"odometry   kept from the base ({of['source']})")
-    if "scale_calibration" in of:
-        out.append(f"odometry   {of['scale_calibration']}")
+    sc = of.get("scale_calibration")
+    if isinstance(sc, str):  # kept from the base, and why
+        out.append(f"odometry   {sc}")
+    elif sc is not None and "windows" in sc:
+        scales = ", ".join(f"{v:.4g}" for v in sc["median_scale_per_drive"])
+        out.append(
+            f"odometry   after the scale calibration: sigma_long_m "
+            f"{list(o.scale_calibration.sigma_long_m or [])} (median scale per drive {scales})"
+        )
+        out += [
+            f"           {w['frames']:>4}    {w['observed_sigma_m']:.3g} / {w['model_sigma_m']:.3g}"
+            for w in sc["windows"]
+        ]
+    elif sc is not None:
+        out.append(f"odometry   after the scale calibration: kept from the base ({sc['source']})")
     return out

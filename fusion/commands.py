@@ -262,8 +262,8 @@ def compare_drive(
 ) -> list[str]:
     """Every method side by side: metrics.json (selfcheck.json on a drive without ground
     truth), the TUM files, report.md and its plots. With ``lag_check_every``, also each
-    online lag's check against the batch solve of the data so far, at every that many frames (:mod:`fusion.lag_check`). Returns
-    the preset's warnings."""
+    online lag's answer beside the batch solve of the data so far, at every that many
+    frames (:mod:`fusion.lag_check`; needs ground truth). Returns the preset's warnings."""
     from .compare import compare_methods, comparison_metrics, write_tum_files  # gtsam
     from .report import method_table, write_report  # gtsam, matplotlib
 

@@ -44,8 +44,8 @@ def compare_methods(
 ) -> Comparison:
     """Run the methods that the measurements allow (GPS methods need fixes, and so on);
     ``fused_isam2`` brings its fixed-lag and end-of-drive outputs with it. With
-    ``lag_check_every``, also the batch solve of the data each online lag had, at every that many
-    frames (:mod:`fusion.lag_check`, in ``extra["lag_check"]``)."""
+    ``lag_check_every``, also the batch solve of the data each online lag had, at every
+    that many frames (:mod:`fusion.lag_check`, in ``extra["lag_check"]``)."""
     have_gps, have_cv = m.gps_t.size > 0, m.cv_frame.size > 0
     want = set(
         methods

@@ -69,8 +69,8 @@ def batch_so_far(
             try:
                 r = smooth(m.up_to(float(m.t_s[i]) + lag), cfg)
             except SatfuseError:
-                # At the start of a drive the data so far may not fix the pose (a heading
-                # before any cross-view row and within a GPS fix or two): nothing to compare there.
+                # At the start of a drive the data so far may not fix the pose (the heading
+                # before any cross-view row, within a GPS fix or two): nothing to compare.
                 bar.update()
                 continue
             poses[lag][k] = r.poses[i]

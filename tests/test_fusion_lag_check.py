@@ -73,3 +73,12 @@ def test_compare_reports_the_batch_so_far_beside_the_online_answers():
     ]
     lines = lag_check_lines(block)
     assert lines[0].startswith("## ") and sum(ln.startswith("| 0 |") for ln in lines) == 1
+
+
+def test_a_bad_frame_step_is_one_line(tmp_path):
+    from fusion.commands import DriveInputs, compare_drive
+    from sequences.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="--lag-check takes a frame step of at least 1, got 0"):
+        compare_drive(DriveInputs(tmp_path / "drive"), tmp_path / "out", lag_check_every=0)
+    assert not (tmp_path / "out").exists()

@@ -258,12 +258,17 @@ def track_drive_with_network(
 
 
 def compare_drive(
-    inputs: DriveInputs, out: Path, log: Log = print, lag_check_every: int | None = None
+    inputs: DriveInputs,
+    out: Path,
+    log: Log = print,
+    lag_check_every: int | None = None,
+    progress: bool = True,
 ) -> list[str]:
     """Every method side by side: metrics.json (selfcheck.json on a drive without ground
-    truth), the TUM files, report.md and its plots. With ``lag_check_every``, also each
-    online lag's answer beside the batch solve of the data so far, at every that many
-    frames (:mod:`fusion.lag_check`; needs ground truth). Returns the preset's warnings."""
+    truth), the TUM files, report.md and its plots (report.md last). With
+    ``lag_check_every``, also each online lag's answer beside the batch solve of the data
+    so far, at every that many frames (:mod:`fusion.lag_check`; needs ground truth).
+    Returns the preset's warnings."""
     from .compare import compare_methods, comparison_metrics, write_tum_files  # gtsam
     from .report import method_table, write_report  # gtsam, matplotlib
 
@@ -273,7 +278,7 @@ def compare_drive(
     if lag_check_every is not None and m.truth is None:
         raise InputError(inputs.drive, "--lag-check needs ground truth, and the drive has none")
     out.mkdir(parents=True, exist_ok=True)
-    comp = compare_methods(m, cfg, progress=True, lag_check_every=lag_check_every)
+    comp = compare_methods(m, cfg, progress=progress, lag_check_every=lag_check_every)
     if m.truth is None:
         _compare_without_truth(out, m, comp, cfg, log)
         return warnings

@@ -275,6 +275,14 @@ def plot_calibration(out: Path, m: Measurements, comp: Comparison) -> Path | Non
         _, nees = position_nees(comp.poses[name], cov, m.truth)
         if nees.size:
             curves[name] = nees
+    return plot_calibration_curves(
+        out / "calibration.png", curves, f"{m.name}: covariance calibration"
+    )
+
+
+def plot_calibration_curves(path: Path, curves: dict[str, np.ndarray], title: str) -> Path | None:
+    """The calibration plot of :func:`plot_calibration` from each method's squared
+    Mahalanobis distances (``curves[name]`` (K,)); None (nothing written) without a curve."""
     if not curves:
         return None
     plt = _plt()
@@ -292,8 +300,43 @@ def plot_calibration(out: Path, m: Measurements, comp: Comparison) -> Path | Non
     ax.set_ylabel("observed share of frames inside")
     ax.grid(True, alpha=0.3)
     ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=8)
-    ax.set_title(f"{m.name}: covariance calibration")
-    return _save(fig, out / "calibration.png")
+    ax.set_title(title)
+    return _save(fig, path)
+
+
+#: The methods per_drive.png shows, where a split's drives have them.
+PER_DRIVE_METHODS = ("fused_batch", "fused_isam2", "ekf_rts")
+
+
+def plot_per_drive_shares(path: Path, per_drive: list[dict]) -> Path:
+    """per_drive.png: each drive's median error (top) and share inside the 95 % ellipse
+    (bottom) for the fused methods and the EKF + RTS baseline; the rows of
+    :func:`fusion.split.pool_folders`' ``per_drive``."""
+    plt = _plt()
+    names = [r["drive"] for r in per_drive]
+    x = np.arange(len(names))
+    shown = [k for k in PER_DRIVE_METHODS if any(k in r["methods"] for r in per_drive)]
+    width = 0.8 / max(len(shown), 1)
+    fig, (ax_m, ax_s) = plt.subplots(
+        2, 1, figsize=(max(6.0, 0.55 * len(names) + 2), 6), sharex=True
+    )
+    for j, k in enumerate(shown):
+        med = [(r["methods"].get(k) or {}).get("median_m") for r in per_drive]
+        share = [(r["methods"].get(k) or {}).get("coverage_95") for r in per_drive]
+        off = (j - (len(shown) - 1) / 2) * width
+        kw = {"width": width, "color": COLORS.get(k), "label": k}
+        ax_m.bar(x + off, [np.nan if v is None else v for v in med], **kw)
+        ax_s.bar(x + off, [np.nan if v is None else v for v in share], **kw)
+    ax_s.axhline(0.95, color="k", ls="--", lw=0.8)
+    ax_m.set_ylabel("median position error (m)")
+    ax_s.set_ylabel("share inside its 95 % ellipse")
+    ax_s.set_ylim(0, 1.02)
+    ax_s.set_xticks(x, names, rotation=60, ha="right", fontsize=7)
+    ax_m.legend(fontsize=8)
+    for ax in (ax_m, ax_s):
+        ax.grid(True, axis="y", alpha=0.3)
+    ax_m.set_title("per drive")
+    return _save(fig, path)
 
 
 def write_report(out: Path, m: Measurements, comp: Comparison, metrics: dict) -> Path:

@@ -1,4 +1,4 @@
-"""Fusion commands: ``smooth``, ``track``, ``compare``, ``crossview-stats``, ``fit-noise``.
+"""Fusion commands: ``smooth``, ``track``, ``compare``, ``compare-split``, ``crossview-stats``, ``fit-noise``.
 
 The handlers import :mod:`fusion.commands` when they run (so ``satfuse --help`` stays
 fast) and print the warnings their preset drew to stderr after the command's own output,
@@ -124,6 +124,30 @@ def register(sub: argparse._SubParsersAction) -> None:
         "metrics.json's lag_check)",
     )
     p.set_defaults(func=cmd_compare)
+
+    p = sub.add_parser(
+        "compare-split",
+        help="every method over a data set's split, each drive compared and all pooled, "
+        "with drive-bootstrap intervals",
+    )
+    p.add_argument("dataset", type=Path, help="data set folder (satfuse simulate --dataset)")
+    p.add_argument("--split", default="test2", help="split file DATASET/SPLIT.txt (default test2)")
+    p.add_argument("--out", type=Path, required=True, help="output folder (resumable)")
+    p.add_argument("--config", default="network", help="fusion preset (default network)")
+    p.add_argument(
+        "--sidecars",
+        type=Path,
+        default=None,
+        help="folder of one sidecar folder per drive (default DATASET/side, as "
+        "scripts/fusion-sidecars.sh makes it)",
+    )
+    p.add_argument(
+        "--resamples",
+        type=int,
+        default=2000,
+        help="bootstrap draws of the drives for the 90 %% intervals (0: none)",
+    )
+    p.set_defaults(func=cmd_compare_split)
 
     p = sub.add_parser(
         "crossview-stats",
@@ -282,6 +306,20 @@ def _track_network(args) -> int:
         args.checkpoint or DEFAULT_CHECKPOINT,
         network=network_options(args),
         lags_s=args.lags,
+    )
+    return _print_warnings(warnings)
+
+
+def cmd_compare_split(args) -> int:
+    from fusion.split import compare_split
+
+    _, warnings = compare_split(
+        args.dataset,
+        args.split,
+        args.out,
+        config=args.config,
+        sidecars_root=args.sidecars,
+        resamples=args.resamples,
     )
     return _print_warnings(warnings)
 

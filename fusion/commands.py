@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -21,7 +21,7 @@ from sequences.io import atomic_write
 from sequences.sidecars import crossview_rows_from_enu, write_crossview_csv
 
 from .config import load_fusion_config
-from .inputs import load_measurements
+from .inputs import load_measurements, offline_crossview_file
 from .metrics import build_metrics, crossview_error_stats, lag_method_name, write_metrics
 from .noise_fit import DriveSource, check_provenance, fit_noise, summary_lines, write_preset
 from .outputs import write_method_files
@@ -43,6 +43,16 @@ class DriveInputs:
     crossview: Path | None = None
     use_gps: bool = True
     use_crossview: bool = True
+
+
+def offline_inputs(inputs: DriveInputs) -> DriveInputs | None:
+    """The inputs of the offline methods where they differ: the sidecar folder's
+    crossview_offline.csv (:data:`fusion.inputs.OFFLINE_CROSSVIEW_CSV`) in place of
+    crossview.csv, unless a cross-view file is named or cross-view is left out."""
+    if inputs.crossview is not None or not inputs.use_crossview:
+        return None
+    path = offline_crossview_file(inputs.drive, inputs.sidecars)
+    return None if path is None else replace(inputs, crossview=path)
 
 
 def load_drive(
@@ -90,7 +100,10 @@ def smooth_drive(inputs: DriveInputs, out: Path, log: Log = print) -> list[str]:
     ground truth, metrics.json (without, selfcheck.json). Returns the preset's warnings."""
     from .smoother import smooth  # gtsam
 
-    cfg, m, warnings = load_drive(inputs, log=log)
+    offline = offline_inputs(inputs)
+    if offline is not None:
+        log(f"cross-view rows for offline smoothing: {offline.crossview}")
+    cfg, m, warnings = load_drive(offline or inputs, log=log)
     out.mkdir(parents=True, exist_ok=True)
     r = smooth(m, cfg)
     write_method_files(
@@ -277,8 +290,12 @@ def compare_drive(
     cfg, m, warnings = load_drive(inputs, log=log)
     if lag_check_every is not None and m.truth is None:
         raise InputError(inputs.drive, "--lag-check needs ground truth, and the drive has none")
+    off = offline_inputs(inputs)
+    m_off = None if off is None else load_drive(off, log=lambda _line: None)[1]
     out.mkdir(parents=True, exist_ok=True)
-    comp = compare_methods(m, cfg, progress=progress, lag_check_every=lag_check_every)
+    comp = compare_methods(
+        m, cfg, progress=progress, lag_check_every=lag_check_every, offline=m_off
+    )
     if m.truth is None:
         _compare_without_truth(out, m, comp, cfg, log)
         return warnings

@@ -24,7 +24,9 @@ class Comparison:
 
     The online methods are ``fused_isam2`` (the filtered estimate, lag 0),
     ``fused_isam2_lag<S>s`` (each frame as known S seconds later, for each of
-    ``isam2.output_lags_s``) and ``fused_isam2_final`` (the end-of-drive trajectory)."""
+    ``isam2.output_lags_s``) and ``fused_isam2_final`` (the end-of-drive trajectory).
+    The offline methods (:data:`OFFLINE_METHODS`) may have had other cross-view rows than
+    the online ones (``compare_methods(offline=)``)."""
 
     poses: dict[str, np.ndarray]
     cov: dict[str, np.ndarray | None]
@@ -34,6 +36,12 @@ class Comparison:
     extra: dict = field(default_factory=dict)
 
 
+#: The methods that see the whole drive before they answer: with ``offline=``
+#: measurements they take its cross-view rows (rows that may depend on later frames, as
+#: crossview_offline.csv's do); every other method takes the online rows.
+OFFLINE_METHODS = ("crossview", "fused_batch", "ekf_rts")
+
+
 def compare_methods(
     m: Measurements,
     cfg: FusionConfig,
@@ -41,12 +49,16 @@ def compare_methods(
     methods: tuple[str, ...] | None = None,
     progress: bool = False,
     lag_check_every: int | None = None,
+    offline: Measurements | None = None,
 ) -> Comparison:
     """Run the methods that the measurements allow (GPS methods need fixes, and so on);
     ``fused_isam2`` brings its fixed-lag and end-of-drive outputs with it. With
     ``lag_check_every``, also the batch solve of the data each online lag had, at every
-    that many frames (:mod:`fusion.lag_check`, in ``extra["lag_check"]``)."""
-    have_gps, have_cv = m.gps_t.size > 0, m.cv_frame.size > 0
+    that many frames (:mod:`fusion.lag_check`, in ``extra["lag_check"]``). ``offline``: the
+    same drive with the cross-view rows of the offline methods (:data:`OFFLINE_METHODS`);
+    the online methods and the lag check keep ``m``'s."""
+    mo = m if offline is None else offline
+    have_gps, have_cv = m.gps_t.size > 0, m.cv_frame.size > 0 or mo.cv_frame.size > 0
     want = set(
         methods
         or ("gps", "crossview", "gps_odometry", "fused_batch", "fused_isam2", "ekf", "ekf_rts")
@@ -61,15 +73,15 @@ def compare_methods(
     if "gps" in want and have_gps:
         poses["gps"], cov["gps"] = gps_only(m)
         bar.update()
-    if "crossview" in want and have_cv:
-        poses["crossview"], cov["crossview"] = crossview_only(m)
+    if "crossview" in want and mo.cv_frame.size:
+        poses["crossview"], cov["crossview"] = crossview_only(mo)
         bar.update()
     if "gps_odometry" in want and have_gps:
         r = smooth(m, cfg, use_crossview=False)
         poses["gps_odometry"], cov["gps_odometry"] = r.poses, r.cov_world()
         bar.update()
     if "fused_batch" in want:
-        r = smooth(m, cfg)
+        r = smooth(mo, cfg)
         poses["fused_batch"], cov["fused_batch"] = r.poses, r.cov_world()
         batch_s = r.optimize_s
         if "odometry_scale" in r.info:
@@ -95,10 +107,14 @@ def compare_methods(
         if "ekf" in want:
             poses["ekf"], cov["ekf"] = e.filter_poses, e.filter_cov
         if "ekf_rts" in want:
-            poses["ekf_rts"], cov["ekf_rts"] = e.smooth_poses, e.smooth_cov
+            # The RTS pass smooths a forward pass over the offline rows where they differ.
+            eo = e if mo is m else run_ekf(mo, cfg)
+            poses["ekf_rts"], cov["ekf_rts"] = eo.smooth_poses, eo.smooth_cov
         ekf_ms = e.per_frame_ms
         extra["ekf_rejected_crossview"] = e.rejected_crossview
         bar.update(2)
+    if mo is not m:
+        extra["offline_crossview_rows"] = int(mo.cv_frame.size)
     bar.close()
     if lag_check_every is not None:
         from .lag_check import batch_so_far

@@ -33,7 +33,7 @@ from sequences.satmap import read_georef
 from sequences.synth.config import load_simulate_config
 
 from .config import load_fusion_config
-from .inputs import load_measurements
+from .inputs import OFFLINE_CROSSVIEW_CSV, load_measurements
 from .metrics import build_metrics, write_metrics
 from .noise_fit import check_provenance, file_sha256
 
@@ -255,6 +255,20 @@ def run_demo(
                 f,
             )
     meta = json.loads(cv_cache.with_suffix(".declined.json").read_text())
+    # The offline methods' rows: query headings from the whole drive's GPS/odometry
+    # smoother, so the first seconds, declined above for want of a heading, have rows too.
+    cv_offline_cache = side / f"crossview_offline-{key}.csv"
+    if not cv_offline_cache.is_file():
+        localize(
+            drive,
+            ckpt,
+            cv_offline_cache,
+            sidecar_dir=side,
+            batch_size=cfg.batch_size,
+            progress=progress,
+            network=network,
+            prior_heading="smoothed",
+        )
     timings["localize_s"] = time.perf_counter() - t
     fps = meta["frames"] / meta["seconds"] if meta["seconds"] > 0 else float("nan")
     log(
@@ -268,6 +282,7 @@ def run_demo(
     for name in ("gps.csv", "odometry.csv"):
         shutil.copyfile(side / name, run_side / name)
     shutil.copyfile(cv_cache, run_side / "crossview.csv")
+    shutil.copyfile(cv_offline_cache, run_side / OFFLINE_CROSSVIEW_CSV)
 
     t = time.perf_counter()
     fcfg = load_fusion_config(cfg.fusion)
@@ -275,7 +290,10 @@ def run_demo(
     if warning:
         log(f"warning: {warning}")
     m = load_measurements(drive, fcfg, sidecar_dir=run_side)
-    comp = compare_methods(m, fcfg, progress=progress)
+    m_off = load_measurements(
+        drive, fcfg, sidecar_dir=run_side, crossview=run_side / OFFLINE_CROSSVIEW_CSV
+    )
+    comp = compare_methods(m, fcfg, progress=progress, offline=m_off)
     metrics = comparison_metrics(m, comp)
     timings["fusion_s"] = time.perf_counter() - t
     log(f"[4/5] fusion            batch, iSAM2, EKF and baselines ({timings['fusion_s']:.1f} s)")

@@ -59,6 +59,7 @@ __all__ = [
     "TileSource",
     "camera_to_vehicle",
     "declined_lines",
+    "PRIOR_HEADINGS",
     "gps_heading_prior",
     "localize",
     "satellite_source",
@@ -74,13 +75,26 @@ __all__ = [
 LOCALIZE_REVISION = 2
 
 
-def gps_heading_prior(drive_path: Path, sidecar_dir: Path | None, datum: Datum):
-    """The default query prior of each frame: the GPS fix, interpolated to the frame time,
-    and the heading of the GPS + odometry track (iSAM2, causal: no future data).
+#: Where a query prior's heading comes from (``localize(heading=)``, ``--prior-heading``).
+PRIOR_HEADINGS = ("causal", "smoothed")
+
+
+def gps_heading_prior(
+    drive_path: Path, sidecar_dir: Path | None, datum: Datum, heading: str = "causal"
+):
+    """The query prior of each frame: the GPS fix, interpolated to the frame time, and the
+    heading of the GPS + odometry track: ``causal`` (the default) its iSAM2 filter, no
+    future data, so the rows can feed an online tracker; ``smoothed`` its batch smoother
+    over the whole drive, which knows the heading from the first frame (the filter needs
+    the first seconds of motion), for offline use only: a row then depends on frames after
+    its own. The position is the fix in both, so a row's error does not follow the
+    smoother's.
 
     Returns ``(N, 3)`` poses in ENU about ``datum``, ``(N,)`` the heading's 1-sigma (rad; NaN
     where unknown: GPS course without odometry) and a short description.
     """
+    if heading not in PRIOR_HEADINGS:
+        raise ValueError(f"heading must be one of {PRIOR_HEADINGS}, got {heading!r}")
     drive = open_drive(drive_path)
     side = Path(sidecar_dir or drive.path)
     if not (side / "gps.csv").is_file():
@@ -97,10 +111,18 @@ def gps_heading_prior(drive_path: Path, sidecar_dir: Path | None, datum: Datum):
     if (side / "odometry.csv").is_file():
         cfg = load_fusion_config("default")
         m = load_measurements(drive_path, cfg, sidecar_dir=side, use_crossview=False)
-        tr = replay(m, cfg, output_lags_s=())
-        yaw = tr.filter_poses[:, 2]
-        yaw_sigma = np.sqrt(np.maximum(tr.filter_cov[:, 2, 2], 0.0))
-        how = "GPS fix + heading of the GPS/odometry iSAM2 track"
+        if heading == "smoothed":
+            from .smoother import smooth  # gtsam, as replay
+
+            r = smooth(m, cfg, use_crossview=False)
+            yaw = r.poses[:, 2]
+            yaw_sigma = np.sqrt(np.maximum(r.cov_body[:, 2, 2], 0.0))
+            how = "GPS fix + heading of the GPS/odometry batch smoother (offline)"
+        else:
+            tr = replay(m, cfg, output_lags_s=())
+            yaw = tr.filter_poses[:, 2]
+            yaw_sigma = np.sqrt(np.maximum(tr.filter_cov[:, 2, 2], 0.0))
+            how = "GPS fix + heading of the GPS/odometry iSAM2 track"
     else:
         # Course over ground between fixes at least 3 s apart: noisy, but needs no odometry.
         d = np.gradient(enu[:, :2], g.t_s, axis=0, edge_order=1)
@@ -281,6 +303,7 @@ def localize(
     max_frames: int | None = None,
     max_prior_yaw_sigma_deg: float = 5.0,
     network: NetworkOptions | None = None,
+    prior_heading: str = "causal",
 ) -> LocalizeResult:
     """Run the network over every frame of a drive; write crossview.csv (atomically).
     ``network``: how it runs (:class:`NetworkOptions`: threads, a refinement stage,
@@ -291,14 +314,16 @@ def localize(
     ``max_prior_yaw_sigma_deg``, as in the tracking loop: the network was trained on
     +-10 deg) is declined: at the start of a drive the GPS/odometry track's heading can be
     wrong by any angle, and a patch turned that far gives a confident answer tens of metres
-    and degrees off."""
+    and degrees off. ``prior_heading="smoothed"`` (:func:`gps_heading_prior`) takes the
+    heading of the whole drive's GPS/odometry smoother instead, which is established from
+    the first frame: rows for offline smoothing only."""
     from tqdm import tqdm
 
     network = (network or NetworkOptions()).resolved()  # one line before the drive is read
     drive = open_drive(drive_path)
     fe = NetworkFrontEnd(checkpoint, drive, network)
     datum = _drive_datum(drive, sidecar_dir)
-    priors, yaw_sigma, how = gps_heading_prior(drive.path, sidecar_dir, datum)
+    priors, yaw_sigma, how = gps_heading_prior(drive.path, sidecar_dir, datum, prior_heading)
     n = drive.n_frames if max_frames is None else min(drive.n_frames, int(max_frames))
     t_out, poses, covs, scores = [], [], [], []
     declined: list[tuple[int, str]] = []

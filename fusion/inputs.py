@@ -447,6 +447,20 @@ def crossview_measurements(
 
 # ----------------------------------------------------------------------------- loading a drive
 
+#: The sidecar of cross-view rows for offline smoothing only (``satfuse localize
+#: --prior-heading smoothed``: each frame's query heading from the whole drive's
+#: GPS/odometry smoother, so the first seconds have rows too). The offline methods of
+#: ``compare`` and ``smooth`` take it where it lies beside crossview.csv; the online ones
+#: never do, as its rows depend on frames after their own.
+OFFLINE_CROSSVIEW_CSV = "crossview_offline.csv"
+
+
+def offline_crossview_file(drive_path: str | Path, sidecar_dir: str | Path | None) -> Path | None:
+    """``crossview_offline.csv`` of the sidecar folder (default the drive) where it exists,
+    else None."""
+    path = Path(sidecar_dir if sidecar_dir is not None else drive_path) / OFFLINE_CROSSVIEW_CSV
+    return path if path.is_file() else None
+
 
 def load_measurements(
     drive_path: str | Path,

@@ -396,6 +396,15 @@ def inputs_lines(m: Measurements, comp: Comparison) -> list[str]:
     """report.md's sections on the inputs left out and the odometry scale calibration."""
     lines = ["## Inputs left out or reported", ""]
     lines += [f"- {ln}" for ln in m.drops.lines()] or ["- nothing"]
+    n_off = comp.extra.get("offline_crossview_rows")
+    if n_off is not None:
+        lines += [
+            "",
+            f"Cross-view rows: {m.cv_frame.size} for the online methods (crossview.csv), "
+            f"{n_off} for the offline ones, crossview, fused_batch and ekf_rts "
+            "(crossview_offline.csv: query headings from the whole drive's GPS/odometry "
+            "smoother, so rows from the first frame on).",
+        ]
     tracker_drops = comp.extra.get("isam2_drops")
     if tracker_drops is not None and tracker_drops.lines():
         lines += ["", "Left out by the online tracker (fused_isam2) only:", ""]

@@ -8,8 +8,11 @@
 #   scripts/fusion-sidecars.sh data/ds10k [val test2]
 #
 # The sensor seed of a drive is its position in the sorted list of the splits' drives
-# (val first), so a rerun makes the same files. Resumable: a drive whose crossview.csv
-# exists is skipped; a drive's crossview.csv appears only once complete.
+# (val first), so a rerun makes the same files. Each drive gets crossview.csv (query
+# headings from the causal GPS/odometry filter: the rows every method may use) and
+# crossview_offline.csv (headings from the whole drive's smoother, rows from the first
+# frame: what compare's offline methods and the noise fit take). Resumable: a drive whose
+# crossview_offline.csv exists is skipped; each CSV appears only once complete.
 set -euo pipefail
 [ $# -ge 1 ] || { echo "usage: $0 DATASET [SPLIT ...]" >&2; exit 2; }
 data=$1
@@ -32,10 +35,15 @@ for rel in "${drives[@]}"; do
   k=$((k + 1))
   drive="$data/raw_data/$rel"
   side="$data/side/$(basename "$rel")"
-  [ -f "$side/crossview.csv" ] && continue
+  [ -f "$side/crossview_offline.csv" ] && continue
   mkdir -p "$side"
-  "$satfuse" sensors --drive "$drive" --gps consumer --odometry wheel --seed "$k" --out "$side" >/dev/null
-  "$satfuse" localize --drive "$drive" --sidecars "$side" --out "$side/crossview.part.csv"
-  mv "$side/crossview.part.csv" "$side/crossview.csv"
+  if [ ! -f "$side/crossview.csv" ]; then
+    "$satfuse" sensors --drive "$drive" --gps consumer --odometry wheel --seed "$k" --out "$side" >/dev/null
+    "$satfuse" localize --drive "$drive" --sidecars "$side" --out "$side/crossview.part.csv"
+    mv "$side/crossview.part.csv" "$side/crossview.csv"
+  fi
+  "$satfuse" localize --drive "$drive" --sidecars "$side" --prior-heading smoothed \
+    --out "$side/crossview_offline.part.csv"
+  mv "$side/crossview_offline.part.csv" "$side/crossview_offline.csv"
 done
 echo "${#drives[@]} drives: $data/side/"

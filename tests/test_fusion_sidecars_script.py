@@ -55,20 +55,32 @@ def test_sidecars_of_val_then_test2_with_seeds_by_place_and_resumable(tmp_path):
     r = _run(tmp_path, data, fail_on="2026_05_09")
     assert r.returncode != 0  # the last drive's localize failed
     side = data / "side"
-    assert (side / "2026_05_01_drive_0003_sync" / "crossview.csv").read_text() == "rows\n"
-    assert (side / "2026_05_02_drive_0003_sync" / "crossview.csv").is_file()
+    for done in ("2026_05_01_drive_0003_sync", "2026_05_02_drive_0003_sync"):
+        assert (side / done / "crossview.csv").read_text() == "rows\n"
+        assert (side / done / "crossview_offline.csv").read_text() == "rows\n"
     # The failed drive has no crossview.csv, so a rerun does it, and only it.
     assert not (side / "2026_05_09_drive_0001_sync" / "crossview.csv").exists()
     log = (tmp_path / "log").read_text().splitlines()
     sensors = [ln for ln in log if ln.startswith("sensors")]
     assert [ln.split("--seed ")[1].split()[0] for ln in sensors] == ["1", "2", "3"]
     assert "2026_05_01_drive_0003_sync" in sensors[0] and "2026_05_09" in sensors[2]
+    # Each drive: the causal rows, then the offline ones (smoothed heading) beside them.
+    offline = [ln for ln in log if ln.startswith("localize") and "--prior-heading smoothed" in ln]
+    assert len(offline) == 2 and all("crossview_offline.part.csv" in ln for ln in offline)
     (tmp_path / "log").unlink()
     r = _run(tmp_path, data)
     assert r.returncode == 0, r.stderr
     again = (tmp_path / "log").read_text().splitlines()
-    assert len(again) == 2 and "--seed 3" in again[0] and "2026_05_09" in again[1]
+    assert len(again) == 3 and "--seed 3" in again[0]
+    assert all("2026_05_09" in ln for ln in again) and "smoothed" in again[2]
     assert (side / "2026_05_09_drive_0001_sync" / "crossview.csv").is_file()
+    assert (side / "2026_05_09_drive_0001_sync" / "crossview_offline.csv").is_file()
+    # A drive with its online rows but not its offline ones gets only the latter.
+    (side / "2026_05_09_drive_0001_sync" / "crossview_offline.csv").unlink()
+    (tmp_path / "log").unlink()
+    assert _run(tmp_path, data).returncode == 0
+    last = (tmp_path / "log").read_text().splitlines()
+    assert len(last) == 1 and "smoothed" in last[0] and "2026_05_09" in last[0]
     assert "3 drives" in r.stdout
 
 

@@ -1,16 +1,16 @@
 # Fusion preset 'network': its sensor noise models fitted by `satfuse fit-noise` on 7 drive(s) with ground truth; every other setting from the preset 'default'.
-# Made by: satfuse fit-noise --drive data/ds10k/raw_data/2026_05_04/2026_05_04_drive_0003_sync data/ds10k/raw_data/2026_05_05/2026_05_05_drive_0003_sync data/ds10k/raw_data/2026_05_06/2026_05_06_drive_0003_sync data/ds10k/raw_data/2026_05_07/2026_05_07_drive_0003_sync data/ds10k/raw_data/2026_05_08/2026_05_08_drive_0003_sync data/ds10k/raw_data/2026_05_09/2026_05_09_drive_0003_sync data/ds10k/raw_data/2026_05_10/2026_05_10_drive_0003_sync --sidecars data/ds10k/side/2026_05_04_drive_0003_sync data/ds10k/side/2026_05_05_drive_0003_sync data/ds10k/side/2026_05_06_drive_0003_sync data/ds10k/side/2026_05_07_drive_0003_sync data/ds10k/side/2026_05_08_drive_0003_sync data/ds10k/side/2026_05_09_drive_0003_sync data/ds10k/side/2026_05_10_drive_0003_sync --base default --name network --checkpoint checkpoints/cpu-small.pt --error-model ar1_chain --out configs/fusion/network.yaml
-# On 2026-12-23T20:26:39Z, satfuse 0.6.0.
+# Made by: satfuse fit-noise --drive data/ds10k/raw_data/2026_05_04/2026_05_04_drive_0003_sync data/ds10k/raw_data/2026_05_05/2026_05_05_drive_0003_sync data/ds10k/raw_data/2026_05_06/2026_05_06_drive_0003_sync data/ds10k/raw_data/2026_05_07/2026_05_07_drive_0003_sync data/ds10k/raw_data/2026_05_08/2026_05_08_drive_0003_sync data/ds10k/raw_data/2026_05_09/2026_05_09_drive_0003_sync data/ds10k/raw_data/2026_05_10/2026_05_10_drive_0003_sync --sidecars data/ds10k/side/2026_05_04_drive_0003_sync data/ds10k/side/2026_05_05_drive_0003_sync data/ds10k/side/2026_05_06_drive_0003_sync data/ds10k/side/2026_05_07_drive_0003_sync data/ds10k/side/2026_05_08_drive_0003_sync data/ds10k/side/2026_05_09_drive_0003_sync data/ds10k/side/2026_05_10_drive_0003_sync --crossview data/ds10k/side/2026_05_04_drive_0003_sync/crossview_offline.csv data/ds10k/side/2026_05_05_drive_0003_sync/crossview_offline.csv data/ds10k/side/2026_05_06_drive_0003_sync/crossview_offline.csv data/ds10k/side/2026_05_07_drive_0003_sync/crossview_offline.csv data/ds10k/side/2026_05_08_drive_0003_sync/crossview_offline.csv data/ds10k/side/2026_05_09_drive_0003_sync/crossview_offline.csv data/ds10k/side/2026_05_10_drive_0003_sync/crossview_offline.csv --base default --name network --checkpoint checkpoints/cpu-small.pt --error-model ar1_chain --out configs/fusion/network.yaml
+# On 2026-12-24T01:10:38Z, satfuse 0.6.0.
 # Do not edit by hand: re-run the command (provenance.figures holds the measurements behind each number).
 name: network
 crossview:
   kernel: cauchy
-  kernel_threshold: 3.336
-  cov_scale: {longitudinal: 1.118, lateral: 0.3594, yaw: 0.0006391}
+  kernel_threshold: 3.324
+  cov_scale: {longitudinal: 1.644, lateral: 0.2792, yaw: 0.0005168}
   cov_power: {longitudinal: 0.65, lateral: 0.0, yaw: 0.0}
   claim_correlation: 0.75
   min_score: 0.0
-  error_correlation_s: {longitudinal: 1.271, lateral: 2.193, yaw: 1.715}
+  error_correlation_s: {longitudinal: 1.221, lateral: 2.364, yaw: 1.485}
   error_model: ar1_chain
   bias:
     enabled: false
@@ -47,7 +47,7 @@ odometry:
     min_chord_m: 0.5
     update_every_frames: 10
     max_deviation: 0.05
-    sigma_long_m: [0.02692, 0.03087]
+    sigma_long_m: [0.02376, 0.02837]
     batch: true
     online: true
   error_model: random_walk
@@ -92,9 +92,12 @@ provenance:
     data/ds10k/raw_data/2026_05_10/2026_05_10_drive_0003_sync --sidecars data/ds10k/side/2026_05_04_drive_0003_sync
     data/ds10k/side/2026_05_05_drive_0003_sync data/ds10k/side/2026_05_06_drive_0003_sync data/ds10k/side/2026_05_07_drive_0003_sync
     data/ds10k/side/2026_05_08_drive_0003_sync data/ds10k/side/2026_05_09_drive_0003_sync data/ds10k/side/2026_05_10_drive_0003_sync
-    --base default --name network --checkpoint checkpoints/cpu-small.pt --error-model ar1_chain --out
-    configs/fusion/network.yaml
-  date_utc: '2026-12-23T20:26:39Z'
+    --crossview data/ds10k/side/2026_05_04_drive_0003_sync/crossview_offline.csv data/ds10k/side/2026_05_05_drive_0003_sync/crossview_offline.csv
+    data/ds10k/side/2026_05_06_drive_0003_sync/crossview_offline.csv data/ds10k/side/2026_05_07_drive_0003_sync/crossview_offline.csv
+    data/ds10k/side/2026_05_08_drive_0003_sync/crossview_offline.csv data/ds10k/side/2026_05_09_drive_0003_sync/crossview_offline.csv
+    data/ds10k/side/2026_05_10_drive_0003_sync/crossview_offline.csv --base default --name network --checkpoint
+    checkpoints/cpu-small.pt --error-model ar1_chain --out configs/fusion/network.yaml
+  date_utc: '2026-12-24T01:10:38Z'
   satfuse_version: 0.6.0
   base: default
   checkpoint: checkpoints/cpu-small.pt
@@ -111,80 +114,80 @@ provenance:
     inputs:
     - drive: data/ds10k/raw_data/2026_05_04/2026_05_04_drive_0003_sync
       sidecars: data/ds10k/side/2026_05_04_drive_0003_sync
-      crossview: null
+      crossview: data/ds10k/side/2026_05_04_drive_0003_sync/crossview_offline.csv
       vo: null
       frames: 250
-      crossview_rows: 180
+      crossview_rows: 250
       gps_fixes: 25
     - drive: data/ds10k/raw_data/2026_05_05/2026_05_05_drive_0003_sync
       sidecars: data/ds10k/side/2026_05_05_drive_0003_sync
-      crossview: null
+      crossview: data/ds10k/side/2026_05_05_drive_0003_sync/crossview_offline.csv
       vo: null
       frames: 250
-      crossview_rows: 180
+      crossview_rows: 250
       gps_fixes: 25
     - drive: data/ds10k/raw_data/2026_05_06/2026_05_06_drive_0003_sync
       sidecars: data/ds10k/side/2026_05_06_drive_0003_sync
-      crossview: null
+      crossview: data/ds10k/side/2026_05_06_drive_0003_sync/crossview_offline.csv
       vo: null
       frames: 250
-      crossview_rows: 6
+      crossview_rows: 71
       gps_fixes: 25
     - drive: data/ds10k/raw_data/2026_05_07/2026_05_07_drive_0003_sync
       sidecars: data/ds10k/side/2026_05_07_drive_0003_sync
-      crossview: null
+      crossview: data/ds10k/side/2026_05_07_drive_0003_sync/crossview_offline.csv
       vo: null
       frames: 250
-      crossview_rows: 83
+      crossview_rows: 103
       gps_fixes: 25
     - drive: data/ds10k/raw_data/2026_05_08/2026_05_08_drive_0003_sync
       sidecars: data/ds10k/side/2026_05_08_drive_0003_sync
-      crossview: null
+      crossview: data/ds10k/side/2026_05_08_drive_0003_sync/crossview_offline.csv
       vo: null
       frames: 250
-      crossview_rows: 41
+      crossview_rows: 111
       gps_fixes: 25
     - drive: data/ds10k/raw_data/2026_05_09/2026_05_09_drive_0003_sync
       sidecars: data/ds10k/side/2026_05_09_drive_0003_sync
-      crossview: null
+      crossview: data/ds10k/side/2026_05_09_drive_0003_sync/crossview_offline.csv
       vo: null
       frames: 250
-      crossview_rows: 180
+      crossview_rows: 250
       gps_fixes: 25
     - drive: data/ds10k/raw_data/2026_05_10/2026_05_10_drive_0003_sync
       sidecars: data/ds10k/side/2026_05_10_drive_0003_sync
-      crossview: null
+      crossview: data/ds10k/side/2026_05_10_drive_0003_sync/crossview_offline.csv
       vo: null
       frames: 250
-      crossview_rows: 180
+      crossview_rows: 250
       gps_fixes: 25
     crossview:
       drives: 7
-      rows: 850
+      rows: 1285
       cov_scale:
-        value: {longitudinal: 1.118, lateral: 0.3594, yaw: 0.0006391}
+        value: {longitudinal: 1.644, lateral: 0.2792, yaw: 0.0005168}
         rule: 'per axis (vehicle frame of the true pose): s = mean(e^2 / C^p), C the claimed variance
           and p cov_power, over the rows that are not gross failures; those found with the core (s with
           median(e^2 / (s C^p + floor)) = 0.454936, chi-square 1 dof median), iterated until the set settles'
-        core: {longitudinal: 0.6072, lateral: 0.321, yaw: 0.0003511}
-        all_rows_core: {longitudinal: 0.6072, lateral: 0.321, yaw: 0.0003511}
+        core: {longitudinal: 0.7839, lateral: 0.2183, yaw: 0.0002185}
+        all_rows_core: {longitudinal: 0.7839, lateral: 0.2183, yaw: 0.0002185}
         iterations: 1
       cov_power:
         value: {longitudinal: 0.65, lateral: 0.0, yaw: 0.0}
         rule: per axis, the power p in 0..1 (step 0.05) of the claimed variance with the highest Gaussian
           likelihood of the rows that are not gross failures, variance s C^p + floor with s from mean(e^2
           / (s C^p + floor)) = 1
-        neg_log_likelihood: {longitudinal: 1066.97, lateral: -9.8928, yaw: -2701.08}
-        neg_log_likelihood_at_1: {longitudinal: 1145.94, lateral: 687.128, yaw: -2010.22}
-        neg_log_likelihood_at_0: {longitudinal: 1336.14, lateral: -9.8928, yaw: -2701.08}
+        neg_log_likelihood: {longitudinal: 1783.82, lateral: -177.167, yaw: -4219.84}
+        neg_log_likelihood_at_1: {longitudinal: 1898.36, lateral: 681.882, yaw: -3381.16}
+        neg_log_likelihood_at_0: {longitudinal: 2201.76, lateral: -177.167, yaw: -4219.84}
       claim_correlation:
         value: 0.75
         rule: the factor on the claim's correlation coefficients between the axes, in 0..1, with the highest
           3-dof Gaussian likelihood of the rows that are not gross failures under the fitted scale and
           power
-        neg_log_likelihood: -1902.78
-        neg_log_likelihood_at_1: -1295.43
-        neg_log_likelihood_at_0: -1630.69
+        neg_log_likelihood: -2987.31
+        neg_log_likelihood_at_1: -2099.21
+        neg_log_likelihood_at_0: -2600.37
       gross_failures:
         rule: 3-dof squared Mahalanobis distance under the fitted covariance above 10 x 16.27 (ten times
           the core's chi-square 3 dof 99.9 % bound)
@@ -192,50 +195,50 @@ provenance:
         share: 0.0
         median_m: null
       kernel_threshold:
-        value: 3.336
+        value: 3.324
         rule: 95% quantile of the whitened distance sqrt(d2) of the rows that are not gross failures (the
           fitted covariance)
       error_correlation_s:
-        value: {longitudinal: 1.271, lateral: 2.193, yaw: 1.715}
+        value: {longitudinal: 1.221, lateral: 2.364, yaw: 1.485}
         rule: AR(1) time with the integrated autocorrelation time (fusion.metrics.integrated_correlation_s)
           of the signed errors divided by their modelled sigma sqrt(s C^p + floor), rows that are not
           gross failures, on each drive's frame grid
-        integrated_s: {longitudinal: 1.271, lateral: 2.193, yaw: 1.715}
-        e_folding_s: {longitudinal: 0.7523, lateral: 0.6665, yaw: 1.165}
+        integrated_s: {longitudinal: 1.221, lateral: 2.364, yaw: 1.485}
+        e_folding_s: {longitudinal: 1.226, lateral: 1.363, yaw: 1.273}
         frame_period_s: 0.0999999
-        rows: 850
+        rows: 1285
         e_folding_lower_bounds: []
-      error_mean: {longitudinal: -0.0122686, lateral: 0.187406, yaw: -0.00218113}
-      position_error_median_m: 1.24223
+      error_mean: {longitudinal: -0.229962, lateral: 0.14881, yaw: -0.00377911}
+      position_error_median_m: 1.29104
       per_drive:
       - drive: data/ds10k/raw_data/2026_05_04/2026_05_04_drive_0003_sync
-        rows: 180
+        rows: 250
         failure_share: 0.0
-        core_variance_scale: {longitudinal: 1.1765, lateral: 0.644153, yaw: 0.000306217}
+        core_variance_scale: {longitudinal: 1.55084, lateral: 0.297002, yaw: 0.000186728}
       - drive: data/ds10k/raw_data/2026_05_05/2026_05_05_drive_0003_sync
-        rows: 180
+        rows: 250
         failure_share: 0.0
-        core_variance_scale: {longitudinal: 0.880117, lateral: 0.495169, yaw: 0.000230414}
+        core_variance_scale: {longitudinal: 0.919877, lateral: 0.284811, yaw: 0.000616537}
       - drive: data/ds10k/raw_data/2026_05_06/2026_05_06_drive_0003_sync
-        rows: 6
+        rows: 71
         failure_share: 0.0
-        core_variance_scale: {longitudinal: 0.279652, lateral: 0.394431, yaw: 1.19694e-05}
+        core_variance_scale: {longitudinal: 1.50357, lateral: 0.510546, yaw: 6.73872e-05}
       - drive: data/ds10k/raw_data/2026_05_07/2026_05_07_drive_0003_sync
-        rows: 83
+        rows: 103
         failure_share: 0.0
-        core_variance_scale: {longitudinal: 0.162691, lateral: 0.319529, yaw: 0.00015825}
+        core_variance_scale: {longitudinal: 0.644852, lateral: 0.362317, yaw: 0.0001781}
       - drive: data/ds10k/raw_data/2026_05_08/2026_05_08_drive_0003_sync
-        rows: 41
+        rows: 111
         failure_share: 0.0
-        core_variance_scale: {longitudinal: 0.147943, lateral: 0.209189, yaw: 0.000299536}
+        core_variance_scale: {longitudinal: 0.616852, lateral: 0.0711066, yaw: 0.00020615}
       - drive: data/ds10k/raw_data/2026_05_09/2026_05_09_drive_0003_sync
-        rows: 180
+        rows: 250
         failure_share: 0.0
-        core_variance_scale: {longitudinal: 0.379626, lateral: 0.133395, yaw: 0.000428331}
+        core_variance_scale: {longitudinal: 0.467339, lateral: 0.107634, yaw: 0.000177562}
       - drive: data/ds10k/raw_data/2026_05_10/2026_05_10_drive_0003_sync
-        rows: 180
+        rows: 250
         failure_share: 0.0
-        core_variance_scale: {longitudinal: 0.690908, lateral: 0.474876, yaw: 0.000636721}
+        core_variance_scale: {longitudinal: 0.605243, lateral: 0.285732, yaw: 0.000320842}
     gps:
       drives: 7
       fixes: 175
@@ -332,10 +335,10 @@ provenance:
         rule: 'the batch''s calibration on each drive (its first pass: the fitted preset, Huber, no calibration;
           fusion.calibration.batch_scale), then sigma = a + b d on the calibrated motions'' along-track
           error, as for the raw motions'
-        median_scale_per_drive: [1.01, 0.9999, 0.9972, 1.008, 0.9987, 0.9877, 0.9942]
+        median_scale_per_drive: [1.006, 0.9958, 0.9972, 1.008, 0.9941, 0.9846, 0.9923]
         windows:
-        - {frames: 1, observed_sigma_m: 0.00805121, model_sigma_m: 0.0483633}
-        - {frames: 5, observed_sigma_m: 0.0377072, model_sigma_m: 0.10836}
-        - {frames: 10, observed_sigma_m: 0.074198, model_sigma_m: 0.153642}
-        - {frames: 20, observed_sigma_m: 0.147463, model_sigma_m: 0.218445}
-        - {frames: 50, observed_sigma_m: 0.370712, model_sigma_m: 0.350597}
+        - {frames: 1, observed_sigma_m: 0.00734722, model_sigma_m: 0.0434415}
+        - {frames: 5, observed_sigma_m: 0.0339704, model_sigma_m: 0.0973348}
+        - {frames: 10, observed_sigma_m: 0.0666136, model_sigma_m: 0.138016}
+        - {frames: 20, observed_sigma_m: 0.132199, model_sigma_m: 0.196244}
+        - {frames: 50, observed_sigma_m: 0.333097, model_sigma_m: 0.315045}

@@ -379,7 +379,18 @@ def register_localize(sub: argparse._SubParsersAction) -> None:
         "--out",
         type=Path,
         default=None,
-        help="crossview.csv to write (default: <sidecars>/crossview.csv)",
+        help="CSV to write (default: <sidecars>/crossview.csv; with --prior-heading "
+        "smoothed <sidecars>/crossview_offline.csv, which compare's and smooth's offline "
+        "methods take)",
+    )
+    p.add_argument(
+        "--prior-heading",
+        choices=("causal", "smoothed"),
+        default="causal",
+        help="heading of each frame's query prior: causal (the GPS/odometry filter, no "
+        "future data; rows for online tracking) or smoothed (the whole drive's "
+        "GPS/odometry smoother, known from the first frame; rows for offline smoothing "
+        "only)",
     )
     p.add_argument("--batch-size", type=int, default=8)
     p.add_argument("--threads", type=int, default=None)
@@ -391,9 +402,11 @@ def register_localize(sub: argparse._SubParsersAction) -> None:
 def cmd_localize(args) -> int:
     from fusion.demo import DEFAULT_CHECKPOINT
     from fusion.frontend import declined_lines, localize
+    from fusion.inputs import OFFLINE_CROSSVIEW_CSV
 
     side = args.sidecars or args.drive
-    out = args.out or Path(side) / "crossview.csv"
+    default = OFFLINE_CROSSVIEW_CSV if args.prior_heading == "smoothed" else "crossview.csv"
+    out = args.out or Path(side) / default
     res = localize(
         args.drive,
         args.checkpoint or DEFAULT_CHECKPOINT,
@@ -401,6 +414,7 @@ def cmd_localize(args) -> int:
         sidecar_dir=args.sidecars,
         batch_size=args.batch_size,
         network=network_options(args),
+        prior_heading=args.prior_heading,
     )
     print(f"prior          {res.prior_description}")
     print(

@@ -27,7 +27,8 @@ def _common(p: argparse.ArgumentParser) -> None:
         "--sidecars",
         type=Path,
         default=None,
-        help="folder holding gps.csv / odometry.csv / crossview.csv (default: the drive)",
+        help="folder holding gps.csv / odometry.csv / crossview.csv, and crossview_offline.csv "
+        "for the offline methods where there (default: the drive)",
     )
     p.add_argument("--gps", type=Path, default=None, help="gps.csv (overrides --sidecars)")
     p.add_argument(

@@ -30,6 +30,7 @@ from sequences.errors import ConfigError, InputError
 from sequences.io import atomic_write
 from sequences.kitti_raw import open_drive
 from sequences.satmap import read_georef
+from sequences.sidecars import read_crossview_csv
 from sequences.synth.config import load_simulate_config
 
 from .config import load_fusion_config
@@ -273,7 +274,9 @@ def run_demo(
     fps = meta["frames"] / meta["seconds"] if meta["seconds"] > 0 else float("nan")
     log(
         f"[3/5] localize          {meta['frames'] - len(meta['declined'])} frames localized, "
-        f"{len(meta['declined'])} declined, {fps:.1f} frames/s (prior: {meta['prior']})"
+        f"{len(meta['declined'])} declined, {fps:.1f} frames/s (prior: {meta['prior']}); "
+        f"{len(read_crossview_csv(cv_offline_cache))} rows for the offline methods "
+        "(smoothed heading)"
     )
 
     # The run's own copy of its inputs, so the report folder is self-contained.

@@ -203,6 +203,14 @@ def _rows_of(t_truth: np.ndarray, t: np.ndarray, path: Path) -> np.ndarray:
     return idx
 
 
+def _online_rows(folder: Path) -> int | None:
+    """The cross-view rows the online methods had (``inputs.json`` of a compared drive)."""
+    try:
+        return int(json.loads((Path(folder) / "inputs.json").read_text())["crossview_rows"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
 def _drive_scores(truth: np.ndarray, est: np.ndarray, cov: np.ndarray | None):
     """Per frame with an estimate: position error (m); and whether the truth is inside the
     95 % ellipse, per frame with a finite covariance (None without one)."""
@@ -279,10 +287,13 @@ def pool_folders(
         entry["drives"] = len(scores)
         entry["interval_90"] = bootstrap_intervals(scores, resamples, seed)
         pooled_methods[name] = entry
-    for drive, tr, methods in drives:
+    for folder, (drive, tr, methods) in zip(folders, drives, strict=True):
         row = {"drive": drive, "frames": int(tr.shape[0]), "methods": {}}
         cv = methods.get("crossview")
+        # The crossview method's rows are the offline methods' (crossview_offline.csv where
+        # the drive has one); inputs.json counts those the online methods had.
         row["crossview_rows"] = int(np.isfinite(cv[0]).all(axis=1).sum()) if cv else 0
+        row["online_crossview_rows"] = _online_rows(folder)
         for name, (e, c) in methods.items():
             err, inside = _drive_scores(tr, e, c)
             row["methods"][name] = {
@@ -369,10 +380,14 @@ def write_pooled_report(out: Path, pooled: dict, nees: dict[str, np.ndarray]) ->
     if cons:
         lines += ["", "## Consistency", "", *cons]
     shown = [k for k in ("fused_batch", "fused_isam2", "ekf_rts", "gps") if k in methods]
-    head = ["drive", "frames", "cross-view rows"] + [f"{k} median / share" for k in shown]
+    head = ["drive", "frames", "cross-view rows (online / offline)"] + [
+        f"{k} median / share" for k in shown
+    ]
     lines += ["", "## Per drive", "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for row in pooled["per_drive"]:
-        cells = [row["drive"], str(row["frames"]), str(row["crossview_rows"])]
+        online = row.get("online_crossview_rows")
+        rows = f"{'-' if online is None else online} / {row['crossview_rows']}"
+        cells = [row["drive"], str(row["frames"]), rows]
         for k in shown:
             v = row["methods"].get(k)
             cells.append(

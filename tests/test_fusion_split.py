@@ -92,6 +92,9 @@ def test_the_pool_is_every_frame_of_every_drive(compared):
     assert lo <= hi and min(x.mean() for x in inside) - 1e-9 <= lo
     assert hi <= max(x.mean() for x in inside) + 1e-9
     assert [r["drive"] for r in pooled["per_drive"]] == [d.name for d in split_drives(ds, "test2")]
+    # Without crossview_offline.csv the offline methods had the online rows.
+    for r in pooled["per_drive"]:
+        assert r["online_crossview_rows"] == r["crossview_rows"] > 0
     report = (out / "pooled.md").read_text()
     assert "fused_batch" in report and "90 % interval" in report
     assert (out / "calibration.png").is_file() and (out / "per_drive.png").is_file()

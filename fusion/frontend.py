@@ -50,6 +50,7 @@ from .replay import replay
 
 __all__ = [
     "LOCALIZE_REVISION",
+    "PRIOR_HEADINGS",
     "FrameInput",
     "LocalizeResult",
     "MosaicSource",
@@ -59,7 +60,6 @@ __all__ = [
     "TileSource",
     "camera_to_vehicle",
     "declined_lines",
-    "PRIOR_HEADINGS",
     "gps_heading_prior",
     "localize",
     "satellite_source",
@@ -75,7 +75,8 @@ __all__ = [
 LOCALIZE_REVISION = 2
 
 
-#: Where a query prior's heading comes from (``localize(heading=)``, ``--prior-heading``).
+#: Where a query prior's heading comes from (``localize(prior_heading=)``,
+#: ``satfuse localize --prior-heading``).
 PRIOR_HEADINGS = ("causal", "smoothed")
 
 

@@ -55,16 +55,9 @@ def offline_inputs(inputs: DriveInputs) -> DriveInputs | None:
     return None if path is None else replace(inputs, crossview=path)
 
 
-def load_drive(
-    inputs: DriveInputs,
-    use_crossview: bool = True,
-    checkpoint: Path | None = None,
-    log: Log = print,
-):
-    """``(fusion config, Measurements, warnings)``; the rows left out are logged."""
-    cfg = load_fusion_config(inputs.config)
-    warning = check_provenance(cfg, inputs.config, checkpoint)
-    m = load_measurements(
+def measurements_of(inputs: DriveInputs, cfg, use_crossview: bool = True):
+    """The drive's :class:`fusion.inputs.Measurements` under an already loaded preset."""
+    return load_measurements(
         inputs.drive,
         cfg,
         sidecar_dir=inputs.sidecars,
@@ -75,6 +68,18 @@ def load_drive(
         use_gps=inputs.use_gps,
         use_crossview=use_crossview and inputs.use_crossview,
     )
+
+
+def load_drive(
+    inputs: DriveInputs,
+    use_crossview: bool = True,
+    checkpoint: Path | None = None,
+    log: Log = print,
+):
+    """``(fusion config, Measurements, warnings)``; the rows left out are logged."""
+    cfg = load_fusion_config(inputs.config)
+    warning = check_provenance(cfg, inputs.config, checkpoint)
+    m = measurements_of(inputs, cfg, use_crossview)
     for line in m.drops.lines():
         log(f"left out / reported: {line}")
     return cfg, m, [warning] if warning else []
@@ -291,7 +296,7 @@ def compare_drive(
     if lag_check_every is not None and m.truth is None:
         raise InputError(inputs.drive, "--lag-check needs ground truth, and the drive has none")
     off = offline_inputs(inputs)
-    m_off = None if off is None else load_drive(off, log=lambda _line: None)[1]
+    m_off = None if off is None else measurements_of(off, cfg)
     out.mkdir(parents=True, exist_ok=True)
     comp = compare_methods(
         m, cfg, progress=progress, lag_check_every=lag_check_every, offline=m_off

@@ -29,7 +29,13 @@ import numpy as np
 from sequences.errors import ConfigError, InputError
 from sequences.io import atomic_write
 
-from .metrics import chi2_2dof_threshold, method_metrics, per_frame_errors, position_nees
+from .metrics import (
+    chi2_2dof_threshold,
+    method_metrics,
+    per_frame_errors,
+    position_nees,
+    write_metrics,
+)
 
 Log = Callable[[str], None]
 
@@ -151,8 +157,6 @@ def compare_split(
     bar.close()
     pooled, nees = pool_folders([out / d.name for d in drives], resamples=resamples, seed=seed)
     pooled = {**record, **pooled}
-    from .metrics import write_metrics
-
     write_metrics(out / POOLED_JSON, pooled)
     report = write_pooled_report(out, pooled, nees)
     for line in pooled_lines(pooled):
@@ -263,6 +267,12 @@ def pool_folders(
     bootstrap's settings; and each method's pooled squared Mahalanobis distances (the
     calibration plot's input; methods with a covariance)."""
     drives = [(Path(f).name, *read_drive_folder(f)) for f in folders]
+    # Each drive's per-method errors and 95 % flags, once: the bootstrap and the per-drive
+    # rows both read them (a drive without a method's covariance has flags None).
+    scored = [
+        {name: _drive_scores(tr, e, c) for name, (e, c) in methods.items()}
+        for _, tr, methods in drives
+    ]
     names: list[str] = []
     for _, _, methods in drives:
         names += [k for k in methods if k not in names]
@@ -270,7 +280,7 @@ def pool_folders(
     for name in names:
         est, truth, cov, scores = [], [], [], []
         any_cov = any(methods.get(name, (None, None))[1] is not None for _, _, methods in drives)
-        for _, tr, methods in drives:
+        for (_, tr, methods), drive_scores in zip(drives, scored, strict=True):
             e, c = methods.get(name, (np.full(tr.shape, np.nan), None))
             if c is None and any_cov:
                 c = np.full((tr.shape[0], 3, 3), np.nan)
@@ -278,7 +288,7 @@ def pool_folders(
             truth.append(tr)
             cov.append(c)
             if np.isfinite(e).all(axis=1).any():
-                scores.append(_drive_scores(tr, e, c))
+                scores.append(drive_scores[name])
         c_all = np.concatenate(cov) if any_cov else None
         e_all, t_all = np.concatenate(est), np.concatenate(truth)
         entry = method_metrics(e_all, t_all, c_all)
@@ -287,15 +297,15 @@ def pool_folders(
         entry["drives"] = len(scores)
         entry["interval_90"] = bootstrap_intervals(scores, resamples, seed)
         pooled_methods[name] = entry
-    for folder, (drive, tr, methods) in zip(folders, drives, strict=True):
+    for folder, (drive, tr, methods), drive_scores in zip(folders, drives, scored, strict=True):
         row = {"drive": drive, "frames": int(tr.shape[0]), "methods": {}}
         cv = methods.get("crossview")
         # The crossview method's rows are the offline methods' (crossview_offline.csv where
         # the drive has one); inputs.json counts those the online methods had.
         row["crossview_rows"] = int(np.isfinite(cv[0]).all(axis=1).sum()) if cv else 0
         row["online_crossview_rows"] = _online_rows(folder)
-        for name, (e, c) in methods.items():
-            err, inside = _drive_scores(tr, e, c)
+        for name in methods:
+            err, inside = drive_scores[name]
             row["methods"][name] = {
                 "median_m": round(float(np.median(err)), 6) if err.size else None,
                 "coverage_95": round(float(inside.mean()), 6)

@@ -396,15 +396,16 @@ def fit_noise_preset(
     correlation: str = "integrated",
     crossview_offset: bool = False,
     claim_model: str = "power",
+    score_power: bool = True,
     error_model: str | None = None,
     command: str = "",
     log: Log = print,
 ) -> Path:
     """Fit the sensor figures of a fusion preset on drives with ground truth
     (:func:`fusion.noise_fit.fit_noise`; ``crossview_offset``: the slowly varying cross-view
-    offset too; ``claim_model``: how the covariance follows the claim; ``error_model``: the
-    preset's ``crossview.error_model``, default the base's), log them, write the preset ``out`` (named ``name``,
-    default ``out``'s stem) with its provenance (``command``: the command line that made it).
+    offset too; ``claim_model``: how the covariance follows the claim; ``score_power``: and
+    the rows' score; ``error_model``: the preset's ``crossview.error_model``, default the
+    base's), log them, write the preset ``out`` (named ``name``, default ``out``'s stem) with its provenance (``command``: the command line that made it).
     Nothing is written when an input is refused."""
     n = len(drives)
     _check_per_drive(n, sidecars=sidecars, crossview=crossview, vo=vo)
@@ -429,6 +430,7 @@ def fit_noise_preset(
         correlation=correlation,
         crossview_offset=crossview_offset,
         claim_model=claim_model,
+        score_power=score_power,
         error_model=error_model,
         command=command,
     )

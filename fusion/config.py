@@ -49,6 +49,15 @@ class AxisPower(_PerAxis):
     yaw: float = Field(ge=0.0, le=1.0)
 
 
+class AxisScorePower(_PerAxis):
+    """A power per axis of the inverse of a cross-view row's score, from 0 (the score is not
+    used) to 4."""
+
+    longitudinal: float = Field(ge=0.0, le=4.0)
+    lateral: float = Field(ge=0.0, le=4.0)
+    yaw: float = Field(ge=0.0, le=4.0)
+
+
 class AxisSeconds(_PerAxis):
     """A time (s, >= 0) per axis of a cross-view error."""
 
@@ -57,7 +66,7 @@ class AxisSeconds(_PerAxis):
     yaw: float = Field(ge=0.0)
 
 
-def per_axis(value: float | AxisScale | AxisPower | AxisSeconds) -> np.ndarray:
+def per_axis(value: float | _PerAxis) -> np.ndarray:
     """A scalar or per-axis figure as ``(3,)`` (longitudinal, lateral, yaw)."""
     if isinstance(value, _PerAxis):
         return value.body()
@@ -89,6 +98,11 @@ class CrossviewBiasConfig(StrictModel):
         return per_axis(self.tau_s)
 
 
+#: The score term of a cross-view row's variance takes ``score / score_ref`` within
+#: [1 / SCORE_RATIO_CLIP, SCORE_RATIO_CLIP].
+SCORE_RATIO_CLIP = 1000.0
+
+
 class CrossviewConfig(StrictModel):
     """Unary pose factors from the single-frame cross-view front end (crossview.csv)."""
 
@@ -107,6 +121,15 @@ class CrossviewConfig(StrictModel):
     #: Multiplies the claim's correlation coefficients between the axes (1: the claimed
     #: shape; 0: independent axes).
     claim_correlation: float = Field(1.0, ge=0.0, le=1.0)
+    #: How far each axis's variance follows the row's score (the network's mean confidence
+    #: over the cells it saw): the variance above is multiplied by
+    #: ``(score / score_ref) ** -score_power_a``, the ratio clipped to
+    #: [1 / SCORE_RATIO_CLIP, SCORE_RATIO_CLIP] (a row scored 0 is not infinitely
+    #: uncertain, only very). 0: the score says nothing of that axis's error.
+    score_power: Annotated[float, Field(ge=0.0, le=4.0)] | AxisScorePower = 0.0
+    #: The score at which the score term is 1 (the fit's median score), so ``cov_scale``
+    #: keeps its meaning: the variance of a typically scored row.
+    score_ref: float = Field(1.0, gt=0.0, le=1.0)
     min_score: float = Field(0.0, ge=0.0, le=1.0)  # rows scored below are left out
     #: Correlation time of the front end's errors between neighbouring frames (s): frames
     #: that err alike are not independent evidence. One time, or one per axis in the
@@ -144,6 +167,10 @@ class CrossviewConfig(StrictModel):
     def cov_power_body(self) -> np.ndarray:
         """``cov_power`` per axis (longitudinal, lateral, yaw)."""
         return per_axis(self.cov_power)
+
+    def score_power_body(self) -> np.ndarray:
+        """``score_power`` per axis (longitudinal, lateral, yaw)."""
+        return per_axis(self.score_power)
 
     def correlation_s_body(self) -> np.ndarray:
         """``error_correlation_s`` per axis (longitudinal, lateral, yaw)."""

@@ -33,7 +33,7 @@ from sequences.frames import (
 from sequences.kitti_raw import open_drive
 from sequences.sidecars import read_crossview_csv, read_gps_csv, read_odometry_csv
 
-from .config import FusionConfig, OdometryConfig
+from .config import SCORE_RATIO_CLIP, FusionConfig, OdometryConfig
 
 
 @dataclass
@@ -351,17 +351,29 @@ def gps_measurements(
 # ----------------------------------------------------------------------------- cross-view
 
 
-def crossview_graph_cov(cov_world: np.ndarray, cfg: FusionConfig, yaw_rad) -> np.ndarray:
+def crossview_graph_cov(
+    cov_world: np.ndarray, cfg: FusionConfig, yaw_rad, score=None
+) -> np.ndarray:
     """The covariance ``(..., 3, 3)`` (world frame) a cross-view result gets on its way into
     a graph: per axis in the vehicle frame of the row's heading ``yaw_rad`` (...,), the
-    variance ``cov_scale * claimed ** cov_power`` with the claim's correlation coefficients
-    times ``claim_correlation``, and a floor, so a file row and a live network result weigh
-    alike."""
+    variance ``cov_scale * claimed ** cov_power * (score / score_ref) ** -score_power`` with
+    the claim's correlation coefficients times ``claim_correlation``, and a floor, so a file
+    row and a live network result weigh alike. ``score`` (...,) is needed where a
+    ``score_power`` is not 0."""
     c = cfg.crossview
     floor = np.array([c.min_sigma_m, c.min_sigma_m, c.min_sigma_yaw_rad]) ** 2
     cov = np.asarray(cov_world, dtype=float)
-    s, p = c.cov_scale_body(), c.cov_power_body()
-    if np.all(p == 1.0) and c.claim_correlation == 1.0:
+    s, p, q = c.cov_scale_body(), c.cov_power_body(), c.score_power_body()
+    if np.any(q != 0.0):
+        if score is None:
+            raise ValueError("crossview.score_power needs each row's score")
+        ratio = np.clip(
+            np.asarray(score, dtype=float) / c.score_ref, 1.0 / SCORE_RATIO_CLIP, SCORE_RATIO_CLIP
+        )
+        score_term = ratio[..., None] ** -q  # (..., 3)
+    else:
+        score_term = np.ones(3)
+    if np.all(p == 1.0) and c.claim_correlation == 1.0 and np.all(q == 0.0):
         if np.all(s == s[0]):
             return cov * s[0] + np.diag(floor)
         return inflate_vehicle_axes(cov, yaw_rad, s) + np.diag(floor)
@@ -374,7 +386,7 @@ def crossview_graph_cov(cov_world: np.ndarray, cfg: FusionConfig, yaw_rad) -> np
         rho = np.where(np.isfinite(rho), rho * c.claim_correlation, 0.0)
         idx = np.arange(3)
         rho[..., idx, idx] = 1.0
-        sd = np.sqrt(s * var**p)
+        sd = np.sqrt(s * var**p * score_term)
         return rho * sd[..., :, None] * sd[..., None, :]
 
     return _in_vehicle_frame(cov, yaw_rad, modelled) + np.diag(floor)
@@ -441,7 +453,7 @@ def crossview_measurements(
     drops.add("crossview", "second rows for the same frame (first kept)", int((~first).sum()))
     frame, sel = frame[first], sel[first]
     pose = np.column_stack([enu[sel, 0], enu[sel, 1], yaw[sel]])
-    cov = crossview_graph_cov(cov[sel], cfg, pose[:, 2])
+    cov = crossview_graph_cov(cov[sel], cfg, pose[:, 2], score[sel])
     return frame, pose, cov, score[sel]
 
 

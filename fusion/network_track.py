@@ -122,7 +122,7 @@ def track_with_network(
                 declined.append((i, r))
             else:
                 rows.append((i, r[0], r[1], r[2]))
-                tr.add_crossview(m.t_s[i], r[0], crossview_graph_cov(r[1], cfg, r[0][2]))
+                tr.add_crossview(m.t_s[i], r[0], crossview_graph_cov(r[1], cfg, r[0][2], r[2]))
                 step_ms[i] += tr.update()
         out.frame(i)
     feed.finish()  # the GPS fixes after the last frame, then the final estimate

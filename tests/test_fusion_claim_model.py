@@ -88,10 +88,12 @@ def test_power_fit_tells_a_telling_claim_from_a_silent_one():
     c = 10.0 ** rng.uniform(-2, 1, 4000)  # claimed variances over three decades
     telling = rng.normal(size=c.size) * np.sqrt(0.3 * c)
     silent = rng.normal(size=c.size) * 0.5
-    p_t, nll_t = _fit_power(telling**2, c, 1e-6)
-    p_s, nll_s = _fit_power(silent**2, c, 1e-6)
+    one = np.ones(c.size)  # every row scored alike: the claim's power alone
+    (p_t, _), nll_t = _fit_power(telling**2, c, 1e-6, one, score=False)
+    (p_s, _), nll_s = _fit_power(silent**2, c, 1e-6, one, score=False)
     assert p_t >= 0.9 and p_s <= 0.1
-    assert nll_t[1.0] < nll_t[0.0] - 100 and nll_s[0.0] < nll_s[1.0] - 100
+    assert nll_t[(1.0, 0.0)] < nll_t[(0.0, 0.0)] - 100
+    assert nll_s[(0.0, 0.0)] < nll_s[(1.0, 0.0)] - 100
 
 
 def test_grid_ties_keep_the_claim():

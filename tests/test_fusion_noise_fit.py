@@ -142,6 +142,8 @@ def test_fit_recovers_the_simulated_noise(drives, fitted):
     # Variance scale per axis over the rows that are not gross failures: 1 / CLAIM^2
     # (estimator spread about 10 % on this data).
     np.testing.assert_allclose(cv.cov_scale_body(), 1.0 / CV_CLAIM**2, rtol=0.15)
+    # Every row scores the same: the score says nothing, and the fit gives it no power.
+    assert np.all(cv.score_power_body() == 0.0)
     # Correlation time per axis: the AR(1) time constants (spread about 10 %).
     np.testing.assert_allclose(cv.correlation_s_body(), CV_TAU_S, rtol=0.15)
     # Whitened distances of a Gaussian core: 95 % quantile of chi with 3 dof, 2.80.

@@ -1,16 +1,18 @@
 # Fusion preset 'network': its sensor noise models fitted by `satfuse fit-noise` on 7 drive(s) with ground truth; every other setting from the preset 'default'.
 # Made by: satfuse fit-noise --drive data/ds10k/raw_data/2026_05_04/2026_05_04_drive_0003_sync data/ds10k/raw_data/2026_05_05/2026_05_05_drive_0003_sync data/ds10k/raw_data/2026_05_06/2026_05_06_drive_0003_sync data/ds10k/raw_data/2026_05_07/2026_05_07_drive_0003_sync data/ds10k/raw_data/2026_05_08/2026_05_08_drive_0003_sync data/ds10k/raw_data/2026_05_09/2026_05_09_drive_0003_sync data/ds10k/raw_data/2026_05_10/2026_05_10_drive_0003_sync --sidecars data/ds10k/side/2026_05_04_drive_0003_sync data/ds10k/side/2026_05_05_drive_0003_sync data/ds10k/side/2026_05_06_drive_0003_sync data/ds10k/side/2026_05_07_drive_0003_sync data/ds10k/side/2026_05_08_drive_0003_sync data/ds10k/side/2026_05_09_drive_0003_sync data/ds10k/side/2026_05_10_drive_0003_sync --crossview data/ds10k/side/2026_05_04_drive_0003_sync/crossview_offline.csv data/ds10k/side/2026_05_05_drive_0003_sync/crossview_offline.csv data/ds10k/side/2026_05_06_drive_0003_sync/crossview_offline.csv data/ds10k/side/2026_05_07_drive_0003_sync/crossview_offline.csv data/ds10k/side/2026_05_08_drive_0003_sync/crossview_offline.csv data/ds10k/side/2026_05_09_drive_0003_sync/crossview_offline.csv data/ds10k/side/2026_05_10_drive_0003_sync/crossview_offline.csv --base default --name network --checkpoint checkpoints/cpu-small.pt --error-model ar1_chain --out configs/fusion/network.yaml
-# On 2026-12-24T01:10:38Z, satfuse 0.6.0.
+# On 2026-12-24T02:15:26Z, satfuse 0.7.0.
 # Do not edit by hand: re-run the command (provenance.figures holds the measurements behind each number).
 name: network
 crossview:
   kernel: cauchy
-  kernel_threshold: 3.324
-  cov_scale: {longitudinal: 1.644, lateral: 0.2792, yaw: 0.0005168}
-  cov_power: {longitudinal: 0.65, lateral: 0.0, yaw: 0.0}
+  kernel_threshold: 3.191
+  cov_scale: {longitudinal: 1.861, lateral: 0.2497, yaw: 0.0004685}
+  cov_power: {longitudinal: 0.45, lateral: 0.0, yaw: 0.0}
   claim_correlation: 0.75
+  score_power: {longitudinal: 1.5, lateral: 0.7, yaw: 0.7}
+  score_ref: 0.01244
   min_score: 0.0
-  error_correlation_s: {longitudinal: 1.221, lateral: 2.364, yaw: 1.485}
+  error_correlation_s: {longitudinal: 1.219, lateral: 2.516, yaw: 1.516}
   error_model: ar1_chain
   bias:
     enabled: false
@@ -47,7 +49,7 @@ odometry:
     min_chord_m: 0.5
     update_every_frames: 10
     max_deviation: 0.05
-    sigma_long_m: [0.02376, 0.02837]
+    sigma_long_m: [0.02399, 0.02745]
     batch: true
     online: true
   error_model: random_walk
@@ -97,8 +99,8 @@ provenance:
     data/ds10k/side/2026_05_08_drive_0003_sync/crossview_offline.csv data/ds10k/side/2026_05_09_drive_0003_sync/crossview_offline.csv
     data/ds10k/side/2026_05_10_drive_0003_sync/crossview_offline.csv --base default --name network --checkpoint
     checkpoints/cpu-small.pt --error-model ar1_chain --out configs/fusion/network.yaml
-  date_utc: '2026-12-24T01:10:38Z'
-  satfuse_version: 0.6.0
+  date_utc: '2026-12-24T02:15:26Z'
+  satfuse_version: 0.7.0
   base: default
   checkpoint: checkpoints/cpu-small.pt
   checkpoint_sha256: fdb31e325169e85da9584ae1cd18e507e29ebd887b19ac74f04e954af2ff03e7
@@ -165,29 +167,42 @@ provenance:
       drives: 7
       rows: 1285
       cov_scale:
-        value: {longitudinal: 1.644, lateral: 0.2792, yaw: 0.0005168}
+        value: {longitudinal: 1.861, lateral: 0.2497, yaw: 0.0004685}
         rule: 'per axis (vehicle frame of the true pose): s = mean(e^2 / C^p), C the claimed variance
           and p cov_power, over the rows that are not gross failures; those found with the core (s with
           median(e^2 / (s C^p + floor)) = 0.454936, chi-square 1 dof median), iterated until the set settles'
-        core: {longitudinal: 0.7839, lateral: 0.2183, yaw: 0.0002185}
-        all_rows_core: {longitudinal: 0.7839, lateral: 0.2183, yaw: 0.0002185}
+        core: {longitudinal: 0.9992, lateral: 0.2138, yaw: 0.0002119}
+        all_rows_core: {longitudinal: 0.9992, lateral: 0.2138, yaw: 0.0002119}
         iterations: 1
       cov_power:
-        value: {longitudinal: 0.65, lateral: 0.0, yaw: 0.0}
+        value: {longitudinal: 0.45, lateral: 0.0, yaw: 0.0}
         rule: per axis, the power p in 0..1 (step 0.05) of the claimed variance with the highest Gaussian
-          likelihood of the rows that are not gross failures, variance s C^p + floor with s from mean(e^2
-          / (s C^p + floor)) = 1
-        neg_log_likelihood: {longitudinal: 1783.82, lateral: -177.167, yaw: -4219.84}
-        neg_log_likelihood_at_1: {longitudinal: 1898.36, lateral: 681.882, yaw: -3381.16}
-        neg_log_likelihood_at_0: {longitudinal: 2201.76, lateral: -177.167, yaw: -4219.84}
+          likelihood of the rows that are not gross failures, variance s C^p r^-q + floor (r the row's
+          score over score_ref, q score_power, fitted with p) with s from mean(e^2 / (s C^p r^-q + floor))
+          = 1
+        neg_log_likelihood: {longitudinal: 1695.34, lateral: -209.455, yaw: -4243.34}
+        neg_log_likelihood_at_1: {longitudinal: 1959.77, lateral: 700.883, yaw: -3359.57}
+        neg_log_likelihood_at_0: {longitudinal: 1912.18, lateral: -209.455, yaw: -4243.34}
+      score_power:
+        value: {longitudinal: 1.5, lateral: 0.7, yaw: 0.7}
+        score_ref: 0.01244
+        rule: per axis, the power q in 0..3 (step 0.1) of the inverse relative score r = score / score_ref,
+          fitted with cov_power by the same likelihood; score_ref the rows' median score
+        neg_log_likelihood_without_score: {longitudinal: 1783.82, lateral: -177.167, yaw: -4219.84}
+        score_quantiles:
+          '5': 0.0047044
+          '25': 0.009279
+          '50': 0.012441
+          '75': 0.015513
+          '95': 0.019011
       claim_correlation:
         value: 0.75
         rule: the factor on the claim's correlation coefficients between the axes, in 0..1, with the highest
           3-dof Gaussian likelihood of the rows that are not gross failures under the fitted scale and
           power
-        neg_log_likelihood: -2987.31
-        neg_log_likelihood_at_1: -2099.21
-        neg_log_likelihood_at_0: -2600.37
+        neg_log_likelihood: -3126.28
+        neg_log_likelihood_at_1: -2211.38
+        neg_log_likelihood_at_0: -2742.58
       gross_failures:
         rule: 3-dof squared Mahalanobis distance under the fitted covariance above 10 x 16.27 (ten times
           the core's chi-square 3 dof 99.9 % bound)
@@ -195,16 +210,16 @@ provenance:
         share: 0.0
         median_m: null
       kernel_threshold:
-        value: 3.324
+        value: 3.191
         rule: 95% quantile of the whitened distance sqrt(d2) of the rows that are not gross failures (the
           fitted covariance)
       error_correlation_s:
-        value: {longitudinal: 1.221, lateral: 2.364, yaw: 1.485}
+        value: {longitudinal: 1.219, lateral: 2.516, yaw: 1.516}
         rule: AR(1) time with the integrated autocorrelation time (fusion.metrics.integrated_correlation_s)
           of the signed errors divided by their modelled sigma sqrt(s C^p + floor), rows that are not
           gross failures, on each drive's frame grid
-        integrated_s: {longitudinal: 1.221, lateral: 2.364, yaw: 1.485}
-        e_folding_s: {longitudinal: 1.226, lateral: 1.363, yaw: 1.273}
+        integrated_s: {longitudinal: 1.219, lateral: 2.516, yaw: 1.516}
+        e_folding_s: {longitudinal: 1.17, lateral: 1.363, yaw: 1.316}
         frame_period_s: 0.0999999
         rows: 1285
         e_folding_lower_bounds: []
@@ -214,31 +229,31 @@ provenance:
       - drive: data/ds10k/raw_data/2026_05_04/2026_05_04_drive_0003_sync
         rows: 250
         failure_share: 0.0
-        core_variance_scale: {longitudinal: 1.55084, lateral: 0.297002, yaw: 0.000186728}
+        core_variance_scale: {longitudinal: 1.71705, lateral: 0.270857, yaw: 0.000199183}
       - drive: data/ds10k/raw_data/2026_05_05/2026_05_05_drive_0003_sync
         rows: 250
         failure_share: 0.0
-        core_variance_scale: {longitudinal: 0.919877, lateral: 0.284811, yaw: 0.000616537}
+        core_variance_scale: {longitudinal: 1.05151, lateral: 0.278155, yaw: 0.000646605}
       - drive: data/ds10k/raw_data/2026_05_06/2026_05_06_drive_0003_sync
         rows: 71
         failure_share: 0.0
-        core_variance_scale: {longitudinal: 1.50357, lateral: 0.510546, yaw: 6.73872e-05}
+        core_variance_scale: {longitudinal: 1.42007, lateral: 0.322493, yaw: 4.93598e-05}
       - drive: data/ds10k/raw_data/2026_05_07/2026_05_07_drive_0003_sync
         rows: 103
         failure_share: 0.0
-        core_variance_scale: {longitudinal: 0.644852, lateral: 0.362317, yaw: 0.0001781}
+        core_variance_scale: {longitudinal: 0.781879, lateral: 0.334422, yaw: 0.00016588}
       - drive: data/ds10k/raw_data/2026_05_08/2026_05_08_drive_0003_sync
         rows: 111
         failure_share: 0.0
-        core_variance_scale: {longitudinal: 0.616852, lateral: 0.0711066, yaw: 0.00020615}
+        core_variance_scale: {longitudinal: 0.655918, lateral: 0.0509835, yaw: 0.000140267}
       - drive: data/ds10k/raw_data/2026_05_09/2026_05_09_drive_0003_sync
         rows: 250
         failure_share: 0.0
-        core_variance_scale: {longitudinal: 0.467339, lateral: 0.107634, yaw: 0.000177562}
+        core_variance_scale: {longitudinal: 0.868923, lateral: 0.109701, yaw: 0.000199544}
       - drive: data/ds10k/raw_data/2026_05_10/2026_05_10_drive_0003_sync
         rows: 250
         failure_share: 0.0
-        core_variance_scale: {longitudinal: 0.605243, lateral: 0.285732, yaw: 0.000320842}
+        core_variance_scale: {longitudinal: 0.781991, lateral: 0.305562, yaw: 0.000320186}
     gps:
       drives: 7
       fixes: 175
@@ -335,10 +350,10 @@ provenance:
         rule: 'the batch''s calibration on each drive (its first pass: the fitted preset, Huber, no calibration;
           fusion.calibration.batch_scale), then sigma = a + b d on the calibrated motions'' along-track
           error, as for the raw motions'
-        median_scale_per_drive: [1.006, 0.9958, 0.9972, 1.008, 0.9941, 0.9846, 0.9923]
+        median_scale_per_drive: [1.007, 0.9964, 0.9971, 1.008, 0.9937, 0.9838, 0.9924]
         windows:
-        - {frames: 1, observed_sigma_m: 0.00734722, model_sigma_m: 0.0434415}
-        - {frames: 5, observed_sigma_m: 0.0339704, model_sigma_m: 0.0973348}
-        - {frames: 10, observed_sigma_m: 0.0666136, model_sigma_m: 0.138016}
-        - {frames: 20, observed_sigma_m: 0.132199, model_sigma_m: 0.196244}
-        - {frames: 50, observed_sigma_m: 0.333097, model_sigma_m: 0.315045}
+        - {frames: 1, observed_sigma_m: 0.00727467, model_sigma_m: 0.0430014}
+        - {frames: 5, observed_sigma_m: 0.0335728, model_sigma_m: 0.0963457}
+        - {frames: 10, observed_sigma_m: 0.0658092, model_sigma_m: 0.136608}
+        - {frames: 20, observed_sigma_m: 0.130644, model_sigma_m: 0.194225}
+        - {frames: 50, observed_sigma_m: 0.329729, model_sigma_m: 0.311721}

@@ -226,6 +226,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         "claim's shape with a scale per axis",
     )
     p.add_argument(
+        "--no-score-power",
+        action="store_true",
+        help="leave the rows' score out of the cross-view covariance (by default each "
+        "axis's variance also follows a fitted power of the score, the network's mean "
+        "confidence)",
+    )
+    p.add_argument(
         "--crossview-offset",
         action="store_true",
         help="also fit a slowly varying cross-view offset (the preset's crossview.bias, "
@@ -372,6 +379,7 @@ def cmd_fit_noise(args) -> int:
         correlation=args.correlation,
         crossview_offset=args.crossview_offset,
         claim_model=args.claim_model,
+        score_power=not args.no_score_power,
         error_model=args.error_model,
         command=shlex.join(["satfuse", *sys.argv[1:]]),
     )

@@ -32,6 +32,9 @@ MAX_SCALE_ITERATIONS = 20
 #: claim's correlation coefficients (``crossview.claim_correlation``): grids, so the fit is
 #: exact to the written digits and reproducible.
 POWER_GRID = tuple(round(0.05 * k, 2) for k in range(21))
+#: Powers of the inverse score tried per axis (``crossview.score_power``), with the claim's
+#: power on :data:`POWER_GRID`.
+SCORE_POWER_GRID = tuple(round(0.1 * k, 1) for k in range(31))
 CORRELATION_GRID = tuple(round(0.05 * k, 2) for k in range(21))
 KERNEL_QUANTILE = 0.95
 MIN_CROSSVIEW_ROWS = 50  # non-failure rows per drive, for a correlation time
@@ -119,10 +122,16 @@ class Drive:
 
 def load_drives(sources: Sequence[DriveSource], base: FusionConfig) -> list[Drive]:
     """Each drive as the graph reads it, with the claimed covariances as claimed
-    (``cov_scale`` and ``cov_power`` 1, the claimed shape, the floor still added) and the
-    GPS sigmas as reported."""
+    (``cov_scale`` and ``cov_power`` 1, no score term, the claimed shape, the floor still
+    added) and the GPS sigmas as reported."""
     cv = base.crossview.model_copy(
-        update={"cov_scale": 1.0, "cov_power": 1.0, "claim_correlation": 1.0}
+        update={
+            "cov_scale": 1.0,
+            "cov_power": 1.0,
+            "claim_correlation": 1.0,
+            "score_power": 0.0,
+            "score_ref": 1.0,
+        }
     )
     gps = base.gps.model_copy(update={"sigma_scale": 1.0})
     cfg = base.model_copy(update={"crossview": cv, "gps": gps})

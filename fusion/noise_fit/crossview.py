@@ -11,7 +11,7 @@ import numpy as np
 from sequences.errors import InputError
 from sequences.frames import cov_world_to_body, lateral_longitudinal, wrap_angle
 
-from ..config import AxisPower, AxisScale, FusionConfig
+from ..config import SCORE_RATIO_CLIP, AxisPower, AxisScale, AxisScorePower, FusionConfig
 from ..inputs import crossview_graph_cov
 from ..metrics import (
     CHI2_1DOF_MEDIAN,
@@ -29,6 +29,7 @@ from .common import (
     MIN_CORRELATION_LAGS,
     MIN_CROSSVIEW_ROWS,
     POWER_GRID,
+    SCORE_POWER_GRID,
     Drive,
     per_axis_dict,
     round_sig,
@@ -76,15 +77,26 @@ def _best_on_grid(nll: dict[float, float], prefer: float = 1.0) -> float:
     return min((k for k, v in nll.items() if v <= least + NLL_TIE), key=lambda k: abs(k - prefer))
 
 
-def _fit_power(e2: np.ndarray, c: np.ndarray, floor: float) -> tuple[float, dict]:
-    """The power p of the claim (on :data:`POWER_GRID`) whose variance model
-    ``s c^p + floor``, s by the variance rule, gives the rows the highest Gaussian
-    likelihood; and the negative log likelihood per power."""
+def _fit_power(
+    e2: np.ndarray, c: np.ndarray, floor: float, rel_score: np.ndarray, score: bool
+) -> tuple[tuple[float, float], dict]:
+    """The power p of the claim (on :data:`POWER_GRID`) and q of the inverse relative score
+    (on :data:`SCORE_POWER_GRID`; only 0 without ``score``) whose variance model
+    ``s c^p rel_score^-q + floor``, s by the variance rule, gives the rows the highest
+    Gaussian likelihood; and the negative log likelihood per ``(p, q)``. Among ties, the
+    pair nearest the claim as it is (p 1, q 0)."""
     nll = {}
-    for p in POWER_GRID:
-        cp = c**p
-        nll[p] = _gaussian_nll(e2, _variance_scale(e2, cp, floor) * cp + floor)
-    return _best_on_grid(nll), nll
+    for q in SCORE_POWER_GRID if score else (0.0,):
+        sq = rel_score**-q
+        for p in POWER_GRID:
+            x = c**p * sq
+            nll[(p, q)] = _gaussian_nll(e2, _variance_scale(e2, x, floor) * x + floor)
+    least = min(nll.values())
+    best = min(
+        (k for k, v in nll.items() if v <= least + NLL_TIE),
+        key=lambda k: abs(k[0] - 1.0) + abs(k[1]),
+    )
+    return best, nll
 
 
 def fit_crossview(
@@ -93,19 +105,24 @@ def fit_crossview(
     correlation: str = "integrated",
     offset: bool = False,
     claim_model: str = "power",
+    score: bool = True,
 ) -> tuple[dict, dict]:
     """Cross-view figures: ``(updates of the crossview block, figures)``.
 
     ``claim_model``: ``power`` fits, per axis, how far the variance follows the claim
     (``cov_power``) and how much of the claim's correlation between axes holds
     (``claim_correlation``), both by the Gaussian likelihood of the rows that are not gross
-    failures; ``scale`` keeps the claim's shape and fits the scale alone. With ``offset``,
+    failures; ``scale`` keeps the claim's shape and fits the scale alone. With ``score``
+    (and ``power``), each axis's variance also follows a power of the row's score
+    (``score_power``, fitted with ``cov_power`` by the same likelihood; ``score_ref`` the
+    median score of the rows). With ``offset``,
     the claim scale and correlation time come from the two-part fit with a slowly varying
     offset (:func:`fusion.noise_fit.crossview_bias.fit_offset`), which also gives
     ``crossview.bias``; gross failures and the kernel threshold are found as without it."""
     c = base.crossview
     floor = np.array([c.min_sigma_m, c.min_sigma_m, c.min_sigma_yaw_rad]) ** 2
     e_body, e_world, raw_world, raw_body, yaw_row, owner, t_row = [], [], [], [], [], [], []
+    score_row = []
     dt0 = None
     for k, d in enumerate(drives):
         m = d.m
@@ -129,37 +146,59 @@ def fit_crossview(
         yaw_row.append(m.cv_pose[:, 2])
         owner.append(np.full(m.cv_frame.size, k))
         t_row.append(m.t_s[m.cv_frame])
+        score_row.append(m.cv_score)
     e_body, e_world = np.concatenate(e_body), np.concatenate(e_world)
     raw_world, raw_body = np.concatenate(raw_world), np.concatenate(raw_body)
     yaw_row, owner, t_row = np.concatenate(yaw_row), np.concatenate(owner), np.concatenate(t_row)
+    score_row = np.concatenate(score_row)
     e2 = e_body**2
     diag = np.diagonal(raw_body, axis1=1, axis2=2)
 
     fit_power = claim_model == "power"
-
-    def scales(rows: np.ndarray, p: np.ndarray) -> np.ndarray:
-        return np.array(
-            [_solve_scale(e2[rows, a], diag[rows, a] ** p[a], floor[a]) for a in range(3)]
+    fit_score = fit_power and score
+    # The score's reference is the rows' median, so cov_scale stays the variance of a
+    # typically scored row (positive: a median score of 0 would leave no reference).
+    score_ref = round_sig(float(np.median(score_row))) if fit_score else 1.0
+    if fit_score and not score_ref > 0.0:
+        raise InputError(
+            drives[0].m.drive_path,
+            "the cross-view rows' median score is 0: a variance cannot follow the score "
+            "(fit without it: --no-score-power)",
         )
+    rel_score = np.clip(score_row / score_ref, 1.0 / SCORE_RATIO_CLIP, SCORE_RATIO_CLIP)
 
-    def powers(rows: np.ndarray) -> tuple[np.ndarray, list[dict]]:
-        """The power per axis (1 with the claim model 'scale') and, for the figures, the
-        negative log likelihood per power, on ``rows``."""
-        fits = [_fit_power(e2[rows, a], diag[rows, a], floor[a]) for a in range(3)]
-        p = np.array([f[0] for f in fits]) if fit_power else np.ones(3)
-        return p, [f[1] for f in fits]
+    def claim(p: np.ndarray, q: np.ndarray) -> np.ndarray:
+        """``(N, 3)``: the part of each row's variance the claim and score give."""
+        return diag**p * rel_score[:, None] ** -q
 
-    def cov_under(s: np.ndarray, p: np.ndarray, lam: float = 1.0) -> np.ndarray:
+    def scales(rows: np.ndarray, p: np.ndarray, q: np.ndarray) -> np.ndarray:
+        x = claim(p, q)
+        return np.array([_solve_scale(e2[rows, a], x[rows, a], floor[a]) for a in range(3)])
+
+    def powers(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, list[dict]]:
+        """The claim's and the score's power per axis (1 and 0 with the claim model
+        'scale') and, for the figures, the negative log likelihood per pair, on ``rows``."""
+        fits = [
+            _fit_power(e2[rows, a], diag[rows, a], floor[a], rel_score[rows], fit_score)
+            for a in range(3)
+        ]
+        p = np.array([f[0][0] for f in fits]) if fit_power else np.ones(3)
+        q = np.array([f[0][1] for f in fits]) if fit_power else np.zeros(3)
+        return p, q, [f[1] for f in fits]
+
+    def cov_under(s: np.ndarray, p: np.ndarray, q: np.ndarray, lam: float = 1.0) -> np.ndarray:
         update = {
             "cov_scale": AxisScale(**per_axis_dict(s)),
             "cov_power": AxisPower(**per_axis_dict(p)),
+            "score_power": AxisScorePower(**per_axis_dict(q)),
+            "score_ref": score_ref,
             "claim_correlation": lam,
         }
         cfg = base.model_copy(update={"crossview": c.model_copy(update=update)})
-        return crossview_graph_cov(raw_world, cfg, yaw_row)
+        return crossview_graph_cov(raw_world, cfg, yaw_row, score_row)
 
-    def d2_under(s: np.ndarray, p: np.ndarray, lam: float = 1.0) -> np.ndarray:
-        cov = cov_under(s, p, lam)
+    def d2_under(s: np.ndarray, p: np.ndarray, q: np.ndarray, lam: float = 1.0) -> np.ndarray:
+        cov = cov_under(s, p, q, lam)
         return np.einsum("ni,nij,nj->n", e_world, np.linalg.inv(cov), e_world)
 
     # The median over all rows reads the core's 0.5 / (1 - f) quantile when a share f of
@@ -170,37 +209,38 @@ def fit_crossview(
     # The claim's power is fitted on all rows first, then re-fitted on each core (the
     # failures would pull it).
     bound = GROSS_FACTOR * CHI2_3DOF_999
-    p, p_nll = powers(np.ones(e2.shape[0], bool))
-    s_all = scales(np.ones(e2.shape[0], bool), p)
+    p, q, p_nll = powers(np.ones(e2.shape[0], bool))
+    s_all = scales(np.ones(e2.shape[0], bool), p, q)
     s, core = s_all, np.ones(e2.shape[0], bool)
     s_core = s
     iterations = 0
     while iterations < MAX_SCALE_ITERATIONS:
         iterations += 1
-        new = d2_under(s, p) <= bound
+        new = d2_under(s, p, q) <= bound
         if np.array_equal(new, core) or new.sum() < 3:
             break
         core = new
-        p, p_nll = powers(core)
-        s = s_core = scales(core, p)
+        p, q, p_nll = powers(core)
+        s = s_core = scales(core, p, q)
     # The graph's Gaussian takes the variance of the rows inside the gross bound, not the
     # core's median: the errors' spread differs from drive to drive (a drive's median
     # z^2 ranges over 0.1-4.5 times the pooled one on the val drives), and a fused
     # covariance is only as honest as the variance of what it averages. The kernel still
     # meets the gross failures. (On held-out drives the median core gave coverage
     # 0.84 on test2; the variance 0.92: docs/fusion.md.)
-    s = np.array([np.mean(e2[core, a] / diag[core, a] ** p[a]) for a in range(3)])
+    x_claim = claim(p, q)
+    s = np.array([np.mean(e2[core, a] / x_claim[core, a]) for a in range(3)])
     s = np.array([round_sig(x) for x in s])
     # How much of the claim's correlation between the axes holds: the 3-dof Gaussian
     # likelihood of the core rows over CORRELATION_GRID (the claims' lateral-yaw coupling
     # comes from the solve's geometry and is stronger than the errors').
     lam_nll = {}
     for lam in CORRELATION_GRID if fit_power else (1.0,):
-        cov = cov_under(s, p, lam)[core]
+        cov = cov_under(s, p, q, lam)[core]
         d2_l = np.einsum("ni,nij,nj->n", e_world[core], np.linalg.inv(cov), e_world[core])
         lam_nll[lam] = 0.5 * float(np.sum(np.linalg.slogdet(cov)[1] + d2_l))
     lam = _best_on_grid(lam_nll)
-    d2 = d2_under(s, p, lam)
+    d2 = d2_under(s, p, q, lam)
     fail = ~core
     corr_rows = core
     size_m = np.hypot(e_body[:, 0], e_body[:, 1])
@@ -210,7 +250,7 @@ def fit_crossview(
     # The model is e = sqrt(s C^p + floor) w with w a unit AR(1): its correlation time is
     # w's, so the errors are divided by their modelled sigma first (on an axis with power 0,
     # by a constant: the signed errors' own correlation).
-    w_body = e_body / np.sqrt(s * diag**p + floor)
+    w_body = e_body / np.sqrt(s * x_claim + floor)
     # Correlation times on each drive's frame grid, failures and frames without a row NaN,
     # NaN padding between drives so no pair of rows spans two drives.
     grids, per_drive = [], []
@@ -229,7 +269,7 @@ def fit_crossview(
                 "rows": int(mine.sum()),
                 "failure_share": float(fail[mine].mean()),
                 "core_variance_scale": per_axis_dict(
-                    [_solve_scale(e2[good, a], diag[good, a] ** p[a], floor[a]) for a in range(3)]
+                    [_solve_scale(e2[good, a], x_claim[good, a], floor[a]) for a in range(3)]
                 ),
             }
         )
@@ -255,13 +295,15 @@ def fit_crossview(
     update = {
         "cov_scale": per_axis_dict(s),
         "cov_power": per_axis_dict(p),
+        "score_power": per_axis_dict(q),
+        "score_ref": score_ref,
         "claim_correlation": lam,
         "error_correlation_s": per_axis_dict(tau),
         "kernel_threshold": threshold,
     }
     if offset:
         off_update, off_fig = fit_offset(
-            e_body[core], diag[core] ** p, floor, t_row[core], owner[core]
+            e_body[core], x_claim[core], floor, t_row[core], owner[core]
         )
         update.update(off_update)
     figures = {
@@ -283,15 +325,39 @@ def fit_crossview(
                 f"per axis, the power p in {POWER_GRID[0]:g}..{POWER_GRID[-1]:g} (step "
                 f"{POWER_GRID[1] - POWER_GRID[0]:g}) of the claimed variance with the "
                 "highest Gaussian likelihood of the rows that are not gross failures, "
-                "variance s C^p + floor with s from mean(e^2 / (s C^p + floor)) = 1"
+                "variance s C^p r^-q + floor (r the row's score over score_ref, q "
+                "score_power, fitted with p) with s from mean(e^2 / (s C^p r^-q + floor)) = 1"
                 if fit_power
                 else "1: the claim's shape kept (claim model 'scale')"
             ),
             "neg_log_likelihood": per_axis_dict(
-                [x[float(q)] for x, q in zip(p_nll, p, strict=True)]
+                [x[(float(pa), float(qa))] for x, pa, qa in zip(p_nll, p, q, strict=True)]
             ),
-            "neg_log_likelihood_at_1": per_axis_dict([x[1.0] for x in p_nll]),
-            "neg_log_likelihood_at_0": per_axis_dict([x[0.0] for x in p_nll]),
+            "neg_log_likelihood_at_1": per_axis_dict(
+                [x[(1.0, float(qa))] for x, qa in zip(p_nll, q, strict=True)]
+            ),
+            "neg_log_likelihood_at_0": per_axis_dict(
+                [x[(0.0, float(qa))] for x, qa in zip(p_nll, q, strict=True)]
+            ),
+        },
+        "score_power": {
+            "value": per_axis_dict(q),
+            "score_ref": score_ref,
+            "rule": (
+                f"per axis, the power q in {SCORE_POWER_GRID[0]:g}..{SCORE_POWER_GRID[-1]:g} "
+                f"(step {SCORE_POWER_GRID[1] - SCORE_POWER_GRID[0]:g}) of the inverse "
+                "relative score r = score / score_ref, fitted with cov_power by the same "
+                "likelihood; score_ref the rows' median score"
+                if fit_score
+                else "0: the score not used"
+                + (" (claim model 'scale')" if not fit_power else " (--no-score-power)")
+            ),
+            "neg_log_likelihood_without_score": per_axis_dict(
+                [min(v for (_, qq), v in x.items() if qq == 0.0) for x in p_nll]
+            ),
+            "score_quantiles": {
+                str(k): float(np.quantile(score_row, k / 100)) for k in (5, 25, 50, 75, 95)
+            },
         },
         "claim_correlation": {
             "value": lam,

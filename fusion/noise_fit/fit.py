@@ -30,6 +30,7 @@ def fit_noise(
     correlation: str = "integrated",
     crossview_offset: bool = False,
     claim_model: str = "power",
+    score_power: bool = True,
     error_model: str | None = None,
 ) -> tuple[FusionConfig, dict]:
     """Fit every sensor figure of a fusion preset on ``drives`` (with ground truth; the
@@ -47,7 +48,9 @@ def fit_noise(
     times of that fit (:mod:`fusion.noise_fit.crossview_bias`). ``claim_model``: ``power``
     (default) fits how far each axis's variance follows the claim and how much of its
     correlation between axes holds; ``scale`` keeps the claim's shape
-    (:func:`fusion.noise_fit.crossview.fit_crossview`). ``error_model``: how the preset uses
+    (:func:`fusion.noise_fit.crossview.fit_crossview`); with ``score_power`` (and
+    ``power``), each axis's variance also follows a fitted power of the row's score.
+    ``error_model``: how the preset uses
     the fitted correlation times (``crossview.error_model``; default the base's).
     """
     sources = [d if isinstance(d, DriveSource) else DriveSource(Path(d)) for d in drives]
@@ -59,7 +62,9 @@ def fit_noise(
             raise InputError(checkpoint, "checkpoint does not exist")
         sha = file_sha256(checkpoint)
     loaded = load_drives(sources, base)
-    cv_update, cv_fig = fit_crossview(loaded, base, correlation, crossview_offset, claim_model)
+    cv_update, cv_fig = fit_crossview(
+        loaded, base, correlation, crossview_offset, claim_model, score_power
+    )
     gps_update, gps_fig = fit_gps(loaded, base)
     odo_update, odo_fig = fit_odometry(loaded, base, windows_frames)
 

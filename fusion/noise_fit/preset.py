@@ -107,6 +107,7 @@ def summary_lines(cfg: FusionConfig, figures: dict) -> list[str]:
         f"crossview  cov_scale            {ax(c.cov_scale_body())}",
         f"crossview  cov_power            {ax(c.cov_power_body())}   claim_correlation "
         f"{c.claim_correlation:.4g}",
+        f"crossview  score_power          {ax(c.score_power_body())}   score_ref {c.score_ref:.4g}",
         f"crossview  error_correlation_s  {ax(c.correlation_s_body())}",
         f"crossview  kernel_threshold     {c.kernel_threshold:.4g}   gross failures "
         f"{fail['share']:.1%}" + (f" (median {med:.3g} m)" if med is not None else ""),

@@ -16,6 +16,7 @@ from fusion.inputs import crossview_graph_cov
 from fusion.noise_fit import fit_noise
 from fusion.noise_fit.crossview import _fit_power
 from fusion.synthetic import random_drive
+from sequences.errors import InputError
 from sequences.frames import cov_world_to_body, rot2, wrap_angle
 from sequences.kitti_raw import open_drive
 from sequences.sensors import GpsPreset, OdometryPreset, simulate_gps, simulate_odometry
@@ -173,3 +174,19 @@ def test_fit_noise_writes_the_score_power_and_the_graph_uses_it(tmp_path):
         score_power=False,
     )
     assert np.all(off.crossview.score_power_body() == 0.0) and off.crossview.score_ref == 1.0
+
+
+def test_fit_refuses_rows_scored_zero(tmp_path):
+    path = _drive_with_scored_rows(tmp_path, 5, n=600)
+    from sequences.sidecars import read_crossview_csv
+
+    rows = read_crossview_csv(path / "crossview.csv")
+    zero = type(rows)(
+        rows.t_s, rows.lat_deg, rows.lon_deg, rows.yaw_rad, rows.cov_enyaw, np.zeros(len(rows))
+    )
+    write_crossview_csv(path / "crossview.csv", zero)
+    base = load_fusion_config("default")
+    with pytest.raises(InputError, match="median score is 0.*--no-score-power"):
+        fit_noise([path], base, command="test")
+    cfg, _ = fit_noise([path], base, command="test", score_power=False)
+    assert np.all(cfg.crossview.score_power_body() == 0.0)

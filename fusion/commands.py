@@ -119,6 +119,10 @@ def smooth_drive(inputs: DriveInputs, out: Path, log: Log = print) -> list[str]:
         f"smoothed {m.n_frames} frames in {r.optimize_s:.2f} s ({r.iterations} iterations), "
         f"marginals {r.marginals_s:.2f} s -> {out / 'fused_batch.tum'}"
     )
+    if "crossview_adapt" in r.info:
+        from .report import adapt_line
+
+        log("cross-view noise level " + adapt_line(r.info["crossview_adapt"])[2:])
     if m.truth is not None:
         met = build_metrics(
             m.name,
@@ -397,6 +401,7 @@ def fit_noise_preset(
     crossview_offset: bool = False,
     claim_model: str = "power",
     score_power: bool = True,
+    adapt: bool = True,
     error_model: str | None = None,
     command: str = "",
     log: Log = print,
@@ -404,7 +409,8 @@ def fit_noise_preset(
     """Fit the sensor figures of a fusion preset on drives with ground truth
     (:func:`fusion.noise_fit.fit_noise`; ``crossview_offset``: the slowly varying cross-view
     offset too; ``claim_model``: how the covariance follows the claim; ``score_power``: and
-    the rows' score; ``error_model``: the preset's ``crossview.error_model``, default the
+    the rows' score; ``adapt``: the batch's covariance at each drive's own noise level;
+    ``error_model``: the preset's ``crossview.error_model``, default the
     base's), log them, write the preset ``out`` (named ``name``, default ``out``'s stem) with its provenance (``command``: the command line that made it).
     Nothing is written when an input is refused."""
     n = len(drives)
@@ -431,6 +437,7 @@ def fit_noise_preset(
         crossview_offset=crossview_offset,
         claim_model=claim_model,
         score_power=score_power,
+        adapt=adapt,
         error_model=error_model,
         command=command,
     )

@@ -86,6 +86,8 @@ def compare_methods(
         batch_s = r.optimize_s
         if "odometry_scale" in r.info:
             extra["batch_odometry_scale"] = r.info["odometry_scale"]
+        if "crossview_adapt" in r.info:
+            extra["batch_crossview_adapt"] = r.info["crossview_adapt"]
         extra["batch_marginals_s"] = r.marginals_s
         extra["batch_iterations"] = r.iterations
         bar.update()
@@ -135,6 +137,8 @@ def comparison_metrics(m: Measurements, comp: Comparison) -> dict:
         from .lag_check import lag_check_metrics
 
         out["lag_check"] = lag_check_metrics(comp.extra["lag_check"], m.truth, methods)
+    if "batch_crossview_adapt" in comp.extra:
+        out["crossview_adapt"] = comp.extra["batch_crossview_adapt"]
     return out
 
 

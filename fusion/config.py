@@ -98,6 +98,31 @@ class CrossviewBiasConfig(StrictModel):
         return per_axis(self.tau_s)
 
 
+class CrossviewAdaptConfig(StrictModel):
+    """The reported covariance of the batch (``smooth``, fused_batch) at the drive's own
+    cross-view noise level. After the solve, each axis's variance factor of the accepted
+    rows is read from their residuals about the answer, ``median(r^2 / (R - P))`` over the
+    chi-square (1 dof) median (``R`` the row's covariance, ``P`` the pose's marginal, both
+    in the row's vehicle frame; :func:`fusion.adapt.residual_variance_factors`), divided by
+    ``reference``, the same figure's median over the drives the preset was fitted on. The
+    marginals are then taken with every row's covariance times that ratio where it is
+    above 1 (:func:`fusion.adapt.widened`); the answer itself is the fitted model's. A
+    drive whose rows err more than the fit drives' did gets wider ellipses; one whose rows
+    look better keeps the fitted model's."""
+
+    enabled: bool = False
+    #: The residual variance factor per axis that the fit drives show under the preset
+    #: (``satfuse fit-noise`` measures it): a ratio of 1 is a drive like them.
+    reference: Annotated[float, Field(gt=0.0)] | AxisScale = 1.0
+    #: Fewer accepted rows leave the covariance as it is: a median of so few correlated
+    #: rows says too little of the drive.
+    min_rows: int = Field(50, ge=3)
+
+    def reference_body(self) -> np.ndarray:
+        """``reference`` per axis (longitudinal, lateral, yaw)."""
+        return per_axis(self.reference)
+
+
 #: The score term of a cross-view row's variance takes ``score / score_ref`` within
 #: [1 / SCORE_RATIO_CLIP, SCORE_RATIO_CLIP].
 SCORE_RATIO_CLIP = 1000.0
@@ -144,6 +169,8 @@ class CrossviewConfig(StrictModel):
     error_model: Literal["inflate", "ar1_chain"] = "inflate"
     #: A slowly varying offset on top of ``error_model`` (off: rows about the truth).
     bias: CrossviewBiasConfig = CrossviewBiasConfig()
+    #: The batch's reported covariance at the drive's own cross-view noise level.
+    adapt: CrossviewAdaptConfig = CrossviewAdaptConfig()
     frame_match_max_dt_s: float = Field(0.02, gt=0.0)  # a row's t must be this close to a frame
     #: Per-axis floor on the claimed standard deviations (m, m, rad): a front end that claims
     #: millimetres is never right to that degree, and a near-singular information matrix

@@ -409,6 +409,10 @@ def inputs_lines(m: Measurements, comp: Comparison) -> list[str]:
     if tracker_drops is not None and tracker_drops.lines():
         lines += ["", "Left out by the online tracker (fused_isam2) only:", ""]
         lines += [f"- {ln}" for ln in tracker_drops.lines()]
+    adapt = comp.extra.get("batch_crossview_adapt")
+    if adapt is not None:
+        lines += ["", "## Cross-view noise level of this drive (fused_batch)", ""]
+        lines += [adapt_line(adapt)]
     scale_b = comp.extra.get("batch_odometry_scale")
     if scale_b is not None:
         lines += [
@@ -421,3 +425,26 @@ def inputs_lines(m: Measurements, comp: Comparison) -> list[str]:
         if "isam2_odometry_scale" in comp.extra:
             lines.append(f"- online: scale {comp.extra['isam2_odometry_scale']:.4f} at the end")
     return lines
+
+
+def adapt_line(info: dict) -> str:
+    """One line on ``crossview.adapt`` (:func:`fusion.smoother.smooth`'s info)."""
+    if info.get("ratio") is None:
+        return (
+            f"- {info['rows']} accepted cross-view rows, fewer than crossview.adapt.min_rows: "
+            "the covariance is the fitted model's"
+        )
+
+    def ax(v) -> str:
+        return " / ".join(f"{x:.2f}" for x in v)
+
+    widened = any(x > 1.0 for x in info["applied"])
+    return (
+        f"- residual variance factor over the fit drives' (longitudinal / lateral / yaw): "
+        f"{ax(info['ratio'])} from {info['rows']} accepted rows; "
+        + (
+            f"fused_batch's covariance taken with the rows' variances times {ax(info['applied'])}"
+            if widened
+            else "at or below the fit drives' on every axis: the fitted covariance kept"
+        )
+    )

@@ -20,6 +20,7 @@ import numpy as np
 from sequences.errors import SatfuseError
 from sequences.frames import cov_world_to_body, rot2
 
+from .adapt import adapted_rows, drive_ratio, residual_variance_factors, widened
 from .calibration import batch_scale, rescale_measurements
 from .config import FusionConfig
 from .factors import FactorFactory, X
@@ -156,25 +157,53 @@ def smooth(
     err1 = graph.error(result)
     cov = None
     if marginals:
-        marg_graph = graph
-        if cfg.solver.marginals == "inliers" and kernel != "none" and mm.cv_frame.size:
+        inliers_only = cfg.solver.marginals == "inliers" and kernel != "none"
+        inlier = np.ones(mm.cv_frame.size, bool)
+        if inliers_only and mm.cv_frame.size:
             # Conditioned on the kernel's decision (SolverConfig): inliers in full, the
             # outliers out.
             inlier = _crossview_d2(mm, cfg, result, init) <= cfg.solver.inlier_chi2
-            marg_graph, _ = build_graph(
-                mm,
-                cfg,
-                init,
-                crossview_kernel="none",
-                crossview_keep=inlier,
-                noise_cache=noise_cache,
-            )
             info["marginal_outlier_rows"] = int((~inlier).sum())
-        try:
-            marg = gtsam.Marginals(marg_graph, result)
-            cov = np.stack([marg.marginalCovariance(X(i)) for i in range(m.n_frames)])
-        except RuntimeError as exc:
-            raise SatfuseError(f"marginal covariances failed ({_first_line(exc)})") from None
+
+        def marginal_covariances(meas: Measurements, cache: dict | None) -> np.ndarray:
+            marg_graph = graph
+            if inliers_only and meas.cv_frame.size:
+                marg_graph, _ = build_graph(
+                    meas,
+                    cfg,
+                    init,
+                    crossview_kernel="none",
+                    crossview_keep=inlier,
+                    noise_cache=cache,
+                )
+            elif meas is not mm:
+                marg_graph, _ = build_graph(meas, cfg, init, crossview_kernel=stages[-1])
+            try:
+                marg = gtsam.Marginals(marg_graph, result)
+                return np.stack([marg.marginalCovariance(X(i)) for i in range(m.n_frames)])
+            except RuntimeError as exc:
+                raise SatfuseError(f"marginal covariances failed ({_first_line(exc)})") from None
+
+        cov = marginal_covariances(mm, noise_cache)
+        adapt = cfg.crossview.adapt
+        if adapt.enabled and use_crossview:
+            # The reported covariance at the drive's own cross-view noise level
+            # (fusion.adapt); the answer stays the fitted model's.
+            n_rows = int(inlier.sum())
+            if n_rows >= adapt.min_rows:
+                factors = residual_variance_factors(mm, init, cov, inlier)
+                ratio = drive_ratio(factors, cfg)
+                applied = widened(ratio)
+                if np.any(applied > 1.0):
+                    cov = marginal_covariances(adapted_rows(mm, applied), None)
+                info["crossview_adapt"] = {
+                    "rows": n_rows,
+                    "residual_factors": factors.tolist(),
+                    "ratio": ratio.tolist(),
+                    "applied": applied.tolist(),
+                }
+            else:
+                info["crossview_adapt"] = {"rows": n_rows, "ratio": None}
     t2 = time.perf_counter()
     return SmoothResult(
         poses=init,

@@ -144,6 +144,15 @@ def test_fit_recovers_the_simulated_noise(drives, fitted):
     np.testing.assert_allclose(cv.cov_scale_body(), 1.0 / CV_CLAIM**2, rtol=0.15)
     # Every row scores the same: the score says nothing, and the fit gives it no power.
     assert np.all(cv.score_power_body() == 0.0)
+    # The drives' residual variance factors under the fitted preset: their median is the
+    # reference, and drives made alike read alike (a ratio near 1 on each).
+    ad = fig["crossview"]["adapt"]
+    assert cv.adapt.enabled and len(ad["per_drive"]) == len(drives)
+    ref = cv.adapt.reference_body()
+    assert np.all((ref > 0.5) & (ref < 1.5))
+    for row in ad["per_drive"]:
+        f = np.array([row["residual_factors"][a] for a in ("longitudinal", "lateral", "yaw")])
+        assert np.all((f / ref > 0.75) & (f / ref < 1.33))
     # Correlation time per axis: the AR(1) time constants (spread about 10 %).
     np.testing.assert_allclose(cv.correlation_s_body(), CV_TAU_S, rtol=0.15)
     # Whitened distances of a Gaussian core: 95 % quantile of chi with 3 dof, 2.80.

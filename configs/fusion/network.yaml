@@ -1,6 +1,6 @@
 # Fusion preset 'network': its sensor noise models fitted by `satfuse fit-noise` on 7 drive(s) with ground truth; every other setting from the preset 'default'.
 # Made by: satfuse fit-noise --drive data/ds10k/raw_data/2026_05_04/2026_05_04_drive_0003_sync data/ds10k/raw_data/2026_05_05/2026_05_05_drive_0003_sync data/ds10k/raw_data/2026_05_06/2026_05_06_drive_0003_sync data/ds10k/raw_data/2026_05_07/2026_05_07_drive_0003_sync data/ds10k/raw_data/2026_05_08/2026_05_08_drive_0003_sync data/ds10k/raw_data/2026_05_09/2026_05_09_drive_0003_sync data/ds10k/raw_data/2026_05_10/2026_05_10_drive_0003_sync --sidecars data/ds10k/side/2026_05_04_drive_0003_sync data/ds10k/side/2026_05_05_drive_0003_sync data/ds10k/side/2026_05_06_drive_0003_sync data/ds10k/side/2026_05_07_drive_0003_sync data/ds10k/side/2026_05_08_drive_0003_sync data/ds10k/side/2026_05_09_drive_0003_sync data/ds10k/side/2026_05_10_drive_0003_sync --crossview data/ds10k/side/2026_05_04_drive_0003_sync/crossview_offline.csv data/ds10k/side/2026_05_05_drive_0003_sync/crossview_offline.csv data/ds10k/side/2026_05_06_drive_0003_sync/crossview_offline.csv data/ds10k/side/2026_05_07_drive_0003_sync/crossview_offline.csv data/ds10k/side/2026_05_08_drive_0003_sync/crossview_offline.csv data/ds10k/side/2026_05_09_drive_0003_sync/crossview_offline.csv data/ds10k/side/2026_05_10_drive_0003_sync/crossview_offline.csv --base default --name network --checkpoint checkpoints/cpu-small.pt --error-model ar1_chain --out configs/fusion/network.yaml
-# On 2026-12-24T02:15:26Z, satfuse 0.7.0.
+# On 2026-12-24T02:28:27Z, satfuse 0.7.0.
 # Do not edit by hand: re-run the command (provenance.figures holds the measurements behind each number).
 name: network
 crossview:
@@ -20,6 +20,10 @@ crossview:
     sigma_lat_m: 0.5
     sigma_yaw_rad: 0.02
     tau_s: 10.0
+  adapt:
+    enabled: true
+    reference: {longitudinal: 0.6312, lateral: 0.8035, yaw: 0.5214}
+    min_rows: 50
   frame_match_max_dt_s: 0.02
   min_sigma_m: 0.05
   min_sigma_yaw_rad: 0.002
@@ -99,7 +103,7 @@ provenance:
     data/ds10k/side/2026_05_08_drive_0003_sync/crossview_offline.csv data/ds10k/side/2026_05_09_drive_0003_sync/crossview_offline.csv
     data/ds10k/side/2026_05_10_drive_0003_sync/crossview_offline.csv --base default --name network --checkpoint
     checkpoints/cpu-small.pt --error-model ar1_chain --out configs/fusion/network.yaml
-  date_utc: '2026-12-24T02:15:26Z'
+  date_utc: '2026-12-24T02:28:27Z'
   satfuse_version: 0.7.0
   base: default
   checkpoint: checkpoints/cpu-small.pt
@@ -254,6 +258,41 @@ provenance:
         rows: 250
         failure_share: 0.0
         core_variance_scale: {longitudinal: 0.781991, lateral: 0.305562, yaw: 0.000320186}
+      adapt:
+        rule: 'per axis, the median over the fit drives (those with at least min_rows accepted rows) of
+          each drive''s residual variance factor: median(r^2 / max(R - P, 0.05 R)) / 0.454936 over the
+          rows the batch accepts, r the row''s residual about the batch answer, R its covariance, P the
+          pose''s marginal, under the preset as fitted'
+        value: {longitudinal: 0.6312, lateral: 0.8035, yaw: 0.5214}
+        per_drive:
+        - drive: data/ds10k/raw_data/2026_05_04/2026_05_04_drive_0003_sync
+          rows: 249
+          residual_factors: {longitudinal: 1.131, lateral: 2.126, yaw: 0.8453}
+          truth_factors: {longitudinal: 0.9246, lateral: 1.098, yaw: 0.4298}
+        - drive: data/ds10k/raw_data/2026_05_05/2026_05_05_drive_0003_sync
+          rows: 241
+          residual_factors: {longitudinal: 0.6312, lateral: 0.4979, yaw: 0.5214}
+          truth_factors: {longitudinal: 0.5622, lateral: 1.081, yaw: 1.376}
+        - drive: data/ds10k/raw_data/2026_05_06/2026_05_06_drive_0003_sync
+          rows: 71
+          residual_factors: {longitudinal: 0.701, lateral: 0.3606, yaw: 0.08776}
+          truth_factors: {longitudinal: 0.761, lateral: 1.289, yaw: 0.1126}
+        - drive: data/ds10k/raw_data/2026_05_07/2026_05_07_drive_0003_sync
+          rows: 103
+          residual_factors: {longitudinal: 0.2212, lateral: 1.08, yaw: 0.5093}
+          truth_factors: {longitudinal: 0.4224, lateral: 1.382, yaw: 0.3603}
+        - drive: data/ds10k/raw_data/2026_05_08/2026_05_08_drive_0003_sync
+          rows: 111
+          residual_factors: {longitudinal: 1.05, lateral: 0.2916, yaw: 0.4145}
+          truth_factors: {longitudinal: 0.3522, lateral: 0.211, yaw: 0.3032}
+        - drive: data/ds10k/raw_data/2026_05_09/2026_05_09_drive_0003_sync
+          rows: 243
+          residual_factors: {longitudinal: 0.6188, lateral: 0.8035, yaw: 1.216}
+          truth_factors: {longitudinal: 0.4667, lateral: 0.4483, yaw: 0.4314}
+        - drive: data/ds10k/raw_data/2026_05_10/2026_05_10_drive_0003_sync
+          rows: 250
+          residual_factors: {longitudinal: 0.4665, lateral: 0.8995, yaw: 0.6608}
+          truth_factors: {longitudinal: 0.4206, lateral: 1.208, yaw: 0.6863}
     gps:
       drives: 7
       fixes: 175

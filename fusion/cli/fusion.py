@@ -233,6 +233,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         "confidence)",
     )
     p.add_argument(
+        "--no-adapt",
+        action="store_true",
+        help="leave crossview.adapt off (by default the fit drives' residual variance "
+        "factors are measured under the fitted preset, and the batch's reported covariance "
+        "follows a drive's own factors relative to them)",
+    )
+    p.add_argument(
         "--crossview-offset",
         action="store_true",
         help="also fit a slowly varying cross-view offset (the preset's crossview.bias, "
@@ -380,6 +387,7 @@ def cmd_fit_noise(args) -> int:
         crossview_offset=args.crossview_offset,
         claim_model=args.claim_model,
         score_power=not args.no_score_power,
+        adapt=not args.no_adapt,
         error_model=args.error_model,
         command=shlex.join(["satfuse", *sys.argv[1:]]),
     )

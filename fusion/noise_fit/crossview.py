@@ -409,3 +409,63 @@ def fit_crossview(
     if offset:
         figures["offset"] = off_fig
     return update, figures
+
+
+def fit_adapt_reference(sources, cfg: FusionConfig) -> tuple[dict, dict]:
+    """``crossview.adapt`` for the preset ``cfg`` as fitted so far: each fit drive read and
+    batch-smoothed as the preset does, its residual variance factors
+    (:func:`fusion.adapt.residual_variance_factors`) taken, and ``reference`` their median
+    over the drives with at least ``min_rows`` accepted rows; ``(update, figures)``, the
+    update disabled where no drive has that many. The figures set beside each drive's
+    factors the same statistic of its errors against the truth, ``median(e^2 / R)`` over
+    the chi-square median: what the residuals stand for."""
+    from ..inputs import load_measurements
+    from ..smoother import smooth
+
+    probe = cfg.model_copy(
+        update={
+            "crossview": cfg.crossview.model_copy(
+                update={
+                    "adapt": cfg.crossview.adapt.model_copy(
+                        update={"enabled": True, "reference": 1.0}
+                    )
+                }
+            )
+        }
+    )
+    per_drive, factors = [], []
+    for src in sources:
+        m = load_measurements(
+            src.drive, probe, sidecar_dir=src.sidecars, crossview=src.crossview, vo=src.vo
+        )
+        info = smooth(m, probe).info.get("crossview_adapt", {})
+        row = {"drive": str(src.drive), "rows": info.get("rows", 0)}
+        f = info.get("residual_factors")
+        if f is not None:
+            factors.append(f)
+            row["residual_factors"] = per_axis_dict([round_sig(x) for x in f])
+            t = m.truth[m.cv_frame]
+            lat, lon = lateral_longitudinal(m.cv_pose[:, :2], t)
+            e2 = np.column_stack([lon, lat, wrap_angle(m.cv_pose[:, 2] - t[:, 2])]) ** 2
+            R = np.diagonal(cov_world_to_body(m.cv_cov, t[:, 2]), axis1=1, axis2=2)
+            row["truth_factors"] = per_axis_dict(
+                [round_sig(x) for x in np.median(e2 / R, axis=0) / CHI2_1DOF_MEDIAN]
+            )
+        per_drive.append(row)
+    rule = (
+        "per axis, the median over the fit drives (those with at least min_rows accepted "
+        "rows) of each drive's residual variance factor: median(r^2 / max(R - P, "
+        "0.05 R)) / 0.454936 over the rows the batch accepts, r the row's residual about the "
+        "batch answer, R its covariance, P the pose's marginal, under the preset as fitted"
+    )
+    if not factors:
+        return {"adapt": {"enabled": False}}, {"rule": rule, "per_drive": per_drive, "value": None}
+    ref = [round_sig(x) for x in np.median(np.array(factors), axis=0)]
+    update = {
+        "adapt": {
+            "enabled": True,
+            "reference": per_axis_dict(ref),
+            "min_rows": cfg.crossview.adapt.min_rows,
+        }
+    }
+    return update, {"rule": rule, "value": per_axis_dict(ref), "per_drive": per_drive}

@@ -12,7 +12,7 @@ from sequences.errors import ConfigError, InputError
 
 from ..config import FusionConfig, Provenance
 from .common import ODOMETRY_WINDOWS, DriveSource, file_sha256, load_drives, plain_json
-from .crossview import fit_crossview
+from .crossview import fit_adapt_reference, fit_crossview
 from .gps import fit_gps
 from .odometry import fit_calibrated_long, fit_odometry
 
@@ -31,6 +31,7 @@ def fit_noise(
     crossview_offset: bool = False,
     claim_model: str = "power",
     score_power: bool = True,
+    adapt: bool = True,
     error_model: str | None = None,
 ) -> tuple[FusionConfig, dict]:
     """Fit every sensor figure of a fusion preset on ``drives`` (with ground truth; the
@@ -50,7 +51,10 @@ def fit_noise(
     correlation between axes holds; ``scale`` keeps the claim's shape
     (:func:`fusion.noise_fit.crossview.fit_crossview`); with ``score_power`` (and
     ``power``), each axis's variance also follows a fitted power of the row's score.
-    ``error_model``: how the preset uses
+    ``adapt``: also measure the fit drives' residual variance factors under the fitted
+    preset and enable ``crossview.adapt`` with their median as its reference
+    (:func:`fusion.noise_fit.crossview.fit_adapt_reference`). ``error_model``: how the
+    preset uses
     the fitted correlation times (``crossview.error_model``; default the base's).
     """
     sources = [d if isinstance(d, DriveSource) else DriveSource(Path(d)) for d in drives]
@@ -88,6 +92,12 @@ def fit_noise(
             if long is not None:
                 data["odometry"]["scale_calibration"]["sigma_long_m"] = long
             odo_fig["scale_calibration"] = cal_fig
+    if adapt:
+        # Measured last: the residuals belong to the batch of the preset as fitted.
+        interim = parse_config(data, FusionConfig, source="fitted preset")
+        adapt_update, adapt_fig = fit_adapt_reference(sources, interim)
+        data["crossview"].update(adapt_update)
+        cv_fig["adapt"] = adapt_fig
     figures = plain_json(
         {
             "inputs": [

@@ -179,6 +179,15 @@ class CrossviewConfig(StrictModel):
     min_sigma_yaw_rad: float = Field(0.002, gt=0.0)
 
     @model_validator(mode="after")
+    def _adapt_without_bias(self):
+        if self.adapt.enabled and self.bias.enabled:
+            raise ValueError(
+                "crossview.adapt reads the rows' residuals about the answer, which with "
+                "crossview.bias hold the offset too: enable one of them"
+            )
+        return self
+
+    @model_validator(mode="after")
     def _bias_needs_inflate(self):
         if self.bias.enabled and self.error_model != "inflate":
             raise ValueError(

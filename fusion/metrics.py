@@ -31,7 +31,9 @@ metrics.json::
      "timing": {"isam2_step_ms": {"p50","p99"}, "batch_s": float},
      "lag_check": {"frames", "every", "fused_batch": ENTRY,          (compare --lag-check)
                    "lags_s": {LAG: {"frames", "online_method", "online": ENTRY,
-                                    "batch_so_far": ENTRY, "fused_batch": ENTRY}}}}
+                                    "batch_so_far": ENTRY, "fused_batch": ENTRY}}},
+     "crossview_adapt": {"rows", "ratio": [3] | null, "residual_factors": [3],
+                         "applied": [3]}}                   (crossview.adapt enabled)
 
 ENTRY is a method's object as under "methods", on the sampled frames (fusion/lag_check.py).
 NAME is one of :data:`METHODS` or an online fixed-lag output ``fused_isam2_lag<S>s``
@@ -431,6 +433,15 @@ def check_schema(metrics: dict) -> list[str]:
     for name in metrics.get("methods") or {}:
         if not is_known_method(name):
             problems.append(f"methods.{name}: not a known method")
+    adapt = metrics.get("crossview_adapt")
+    if adapt is not None:
+        if not isinstance(adapt.get("rows"), int):
+            problems.append("crossview_adapt.rows: missing or not int")
+        keys = ("ratio", "residual_factors", "applied") if adapt.get("ratio") is not None else ()
+        for k in keys:
+            v = adapt.get(k)
+            if not (isinstance(v, list) and len(v) == 3):
+                problems.append(f"crossview_adapt.{k}: not three numbers")
     check = metrics.get("lag_check")
     if check is not None:
         entries += [("lag_check.fused_batch", check.get("fused_batch") or {})]

@@ -134,3 +134,28 @@ def test_residual_factor_by_hand():
     yaw = np.median([1e-4 / 0.5e-4, 0.0])
     np.testing.assert_allclose(f, np.array([lon, lat, yaw]) / CHI2_1DOF_MEDIAN, rtol=1e-6)
     np.testing.assert_array_equal(widened(np.array([0.5, 2.0, np.nan])), [1.0, 2.0, 1.0])
+
+
+def test_adapt_and_the_offset_exclude_each_other():
+    from pydantic import ValidationError
+
+    cv = FusionConfig().crossview.model_dump()
+    cv["adapt"]["enabled"] = True
+    cv["bias"]["enabled"] = True
+    cv["error_model"] = "inflate"
+    with pytest.raises(ValidationError, match="crossview.adapt"):
+        type(FusionConfig().crossview).model_validate(cv)
+
+
+def test_metrics_carry_the_ratio_and_the_schema_checks_it(reference):
+    from fusion.compare import compare_methods, comparison_metrics
+    from fusion.metrics import check_schema
+
+    m = _drive(6, 2.0, n=300)
+    cfg = _cfg(AxisScale(**dict(zip(("longitudinal", "lateral", "yaw"), reference, strict=True))))
+    comp = compare_methods(m, cfg, methods=("fused_batch",))
+    met = comparison_metrics(m, comp)
+    assert met["crossview_adapt"]["rows"] > 200 and len(met["crossview_adapt"]["ratio"]) == 3
+    assert check_schema(met) == []
+    met["crossview_adapt"]["applied"] = [1.0]
+    assert check_schema(met) == ["crossview_adapt.applied: not three numbers"]

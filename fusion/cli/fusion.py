@@ -237,7 +237,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="leave crossview.adapt off (by default the fit drives' residual variance "
         "factors are measured under the fitted preset, and the batch's reported covariance "
-        "follows a drive's own factors relative to them)",
+        "follows a drive's own factors relative to them; never with --crossview-offset)",
     )
     p.add_argument(
         "--crossview-offset",

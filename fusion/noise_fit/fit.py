@@ -53,7 +53,8 @@ def fit_noise(
     ``power``), each axis's variance also follows a fitted power of the row's score.
     ``adapt``: also measure the fit drives' residual variance factors under the fitted
     preset and enable ``crossview.adapt`` with their median as its reference
-    (:func:`fusion.noise_fit.crossview.fit_adapt_reference`). ``error_model``: how the
+    (:func:`fusion.noise_fit.crossview.fit_adapt_reference`; not with
+    ``crossview_offset``). ``error_model``: how the
     preset uses
     the fitted correlation times (``crossview.error_model``; default the base's).
     """
@@ -92,8 +93,10 @@ def fit_noise(
             if long is not None:
                 data["odometry"]["scale_calibration"]["sigma_long_m"] = long
             odo_fig["scale_calibration"] = cal_fig
-    if adapt:
-        # Measured last: the residuals belong to the batch of the preset as fitted.
+    if adapt and not crossview_offset:
+        # Measured last: the residuals belong to the batch of the preset as fitted (with
+        # the offset they would hold it too: crossview.adapt and crossview.bias exclude
+        # each other).
         interim = parse_config(data, FusionConfig, source="fitted preset")
         adapt_update, adapt_fig = fit_adapt_reference(sources, interim)
         data["crossview"].update(adapt_update)

@@ -36,6 +36,10 @@ def _cfg(reference=1.0, enabled=True) -> FusionConfig:
     return base.model_copy(update={"crossview": cv})
 
 
+def _axes(v) -> AxisScale:
+    return AxisScale(**dict(zip(("longitudinal", "lateral", "yaw"), v, strict=True)))
+
+
 def _drive(seed: int, err_mult: float, every: int = 1, n: int = 600):
     """A synthetic drive whose cross-view rows claim ``CLAIM_SIGMA`` and err
     ``err_mult`` times that, white, in the true vehicle frame."""
@@ -76,7 +80,7 @@ def test_residual_factor_reads_the_rows_error_level(reference):
     # residuals are what R - P says (white rows, no tail).
     assert np.all((reference[:2] > 0.6) & (reference[:2] < 1.4))
     m = _drive(2, 2.0)  # rows erring twice their claimed sigma: variance ratio 4
-    cfg = _cfg(AxisScale(**dict(zip(("longitudinal", "lateral", "yaw"), reference, strict=True))))
+    cfg = _cfg(_axes(reference))
     plain = smooth(m, _cfg(enabled=False))
     adapted = smooth(m, cfg)
     info = adapted.info["crossview_adapt"]
@@ -95,7 +99,7 @@ def test_residual_factor_reads_the_rows_error_level(reference):
 
 def test_rows_better_than_claimed_keep_the_fitted_covariance(reference):
     m = _drive(3, 0.5)
-    cfg = _cfg(AxisScale(**dict(zip(("longitudinal", "lateral", "yaw"), reference, strict=True))))
+    cfg = _cfg(_axes(reference))
     plain = smooth(m, _cfg(enabled=False))
     adapted = smooth(m, cfg)
     info = adapted.info["crossview_adapt"]
@@ -152,7 +156,7 @@ def test_metrics_carry_the_ratio_and_the_schema_checks_it(reference):
     from fusion.metrics import check_schema
 
     m = _drive(6, 2.0, n=300)
-    cfg = _cfg(AxisScale(**dict(zip(("longitudinal", "lateral", "yaw"), reference, strict=True))))
+    cfg = _cfg(_axes(reference))
     comp = compare_methods(m, cfg, methods=("fused_batch",))
     met = comparison_metrics(m, comp)
     assert met["crossview_adapt"]["rows"] > 200 and len(met["crossview_adapt"]["ratio"]) == 3

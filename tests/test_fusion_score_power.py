@@ -190,3 +190,16 @@ def test_fit_refuses_rows_scored_zero(tmp_path):
         fit_noise([path], base, command="test")
     cfg, _ = fit_noise([path], base, command="test", score_power=False)
     assert np.all(cfg.crossview.score_power_body() == 0.0)
+
+
+def test_fit_without_enough_accepted_rows_leaves_adapt_off(tmp_path):
+    path = _drive_with_scored_rows(tmp_path, 7, n=600)
+    base = load_fusion_config("default")
+    cv = base.crossview.model_copy(
+        update={"adapt": base.crossview.adapt.model_copy(update={"min_rows": 5000})}
+    )
+    cfg, fig = fit_noise([path], base.model_copy(update={"crossview": cv}), command="test")
+    assert not cfg.crossview.adapt.enabled
+    ad = fig["crossview"]["adapt"]
+    assert ad["value"] is None and ad["per_drive"][0]["rows"] < 5000
+    assert "residual_factors" not in ad["per_drive"][0]

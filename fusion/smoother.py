@@ -186,7 +186,7 @@ def smooth(
 
         cov = marginal_covariances(mm, noise_cache)
         adapt = cfg.crossview.adapt
-        if adapt.enabled and use_crossview:
+        if adapt.enabled and use_crossview and mm.cv_frame.size:
             # The reported covariance at the drive's own cross-view noise level
             # (fusion.adapt); the answer stays the fitted model's.
             n_rows = int(inlier.sum())

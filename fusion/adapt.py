@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from sequences.frames import cov_world_to_body
+from sequences.frames import between, cov_world_to_body
 
 from .config import FusionConfig
 from .inputs import Measurements, _replace, inflate_vehicle_axes
@@ -52,16 +52,7 @@ def residual_variance_factors(
         return np.full(3, np.nan)
     z = np.asarray(m.cv_pose, dtype=float)[rows]
     f = np.asarray(m.cv_frame)[rows]
-    x = np.asarray(poses, dtype=float)[f]
-    c, s = np.cos(z[:, 2]), np.sin(z[:, 2])
-    dx, dy = x[:, 0] - z[:, 0], x[:, 1] - z[:, 1]
-    r = np.column_stack(
-        [
-            c * dx + s * dy,
-            -s * dx + c * dy,
-            np.arctan2(np.sin(x[:, 2] - z[:, 2]), np.cos(x[:, 2] - z[:, 2])),
-        ]
-    )
+    r = between(z, np.asarray(poses, dtype=float)[f])  # the answer in the row's frame
     R = np.diagonal(cov_world_to_body(np.asarray(m.cv_cov)[rows], z[:, 2]), axis1=1, axis2=2)
     # The pose's body frame and the row's differ by the row's yaw error (about a degree):
     # the marginal is read in the pose's own frame.

@@ -122,7 +122,7 @@ def smooth_drive(inputs: DriveInputs, out: Path, log: Log = print) -> list[str]:
     if "crossview_adapt" in r.info:
         from .report import adapt_line
 
-        log("cross-view noise level " + adapt_line(r.info["crossview_adapt"])[2:])
+        log("cross-view noise level: " + adapt_line(r.info["crossview_adapt"]))
     if m.truth is not None:
         met = build_metrics(
             m.name,
@@ -410,9 +410,10 @@ def fit_noise_preset(
     (:func:`fusion.noise_fit.fit_noise`; ``crossview_offset``: the slowly varying cross-view
     offset too; ``claim_model``: how the covariance follows the claim; ``score_power``: and
     the rows' score; ``adapt``: the batch's covariance at each drive's own noise level;
-    ``error_model``: the preset's ``crossview.error_model``, default the
-    base's), log them, write the preset ``out`` (named ``name``, default ``out``'s stem) with its provenance (``command``: the command line that made it).
-    Nothing is written when an input is refused."""
+    ``error_model``: the preset's ``crossview.error_model``, default the base's), log
+    them, write the preset ``out`` (named ``name``, default ``out``'s stem) with its
+    provenance (``command``: the command line that made it). Nothing is written when an
+    input is refused."""
     n = len(drives)
     _check_per_drive(n, sidecars=sidecars, crossview=crossview, vo=vo)
     if out.suffix not in (".yaml", ".yml"):

@@ -367,10 +367,7 @@ def crossview_graph_cov(
     if np.any(q != 0.0):
         if score is None:
             raise ValueError("crossview.score_power needs each row's score")
-        ratio = np.clip(
-            np.asarray(score, dtype=float) / c.score_ref, 1.0 / SCORE_RATIO_CLIP, SCORE_RATIO_CLIP
-        )
-        score_term = ratio[..., None] ** -q  # (..., 3)
+        score_term = relative_score(score, c.score_ref)[..., None] ** -q  # (..., 3)
     else:
         score_term = np.ones(3)
     if np.all(p == 1.0) and c.claim_correlation == 1.0 and np.all(q == 0.0):
@@ -390,6 +387,13 @@ def crossview_graph_cov(
         return rho * sd[..., :, None] * sd[..., None, :]
 
     return _in_vehicle_frame(cov, yaw_rad, modelled) + np.diag(floor)
+
+
+def relative_score(score, score_ref: float) -> np.ndarray:
+    """``score / score_ref`` within [1 / SCORE_RATIO_CLIP, SCORE_RATIO_CLIP]: the ratio the
+    score term of a row's variance takes (``crossview.score_power``)."""
+    ratio = np.asarray(score, dtype=float) / score_ref
+    return np.clip(ratio, 1.0 / SCORE_RATIO_CLIP, SCORE_RATIO_CLIP)
 
 
 def inflate_vehicle_axes(cov_world: np.ndarray, yaw_rad, var_factors) -> np.ndarray:

@@ -412,7 +412,7 @@ def inputs_lines(m: Measurements, comp: Comparison) -> list[str]:
     adapt = comp.extra.get("batch_crossview_adapt")
     if adapt is not None:
         lines += ["", "## Cross-view noise level of this drive (fused_batch)", ""]
-        lines += [adapt_line(adapt)]
+        lines += [f"- {adapt_line(adapt)}"]
     scale_b = comp.extra.get("batch_odometry_scale")
     if scale_b is not None:
         lines += [
@@ -431,7 +431,7 @@ def adapt_line(info: dict) -> str:
     """One line on ``crossview.adapt`` (:func:`fusion.smoother.smooth`'s info)."""
     if info.get("ratio") is None:
         return (
-            f"- {info['rows']} accepted cross-view rows, fewer than crossview.adapt.min_rows: "
+            f"{info['rows']} accepted cross-view rows, fewer than crossview.adapt.min_rows: "
             "the covariance is the fitted model's"
         )
 
@@ -440,7 +440,7 @@ def adapt_line(info: dict) -> str:
 
     widened = any(x > 1.0 for x in info["applied"])
     return (
-        f"- residual variance factor over the fit drives' (longitudinal / lateral / yaw): "
+        f"residual variance factor over the fit drives' (longitudinal / lateral / yaw): "
         f"{ax(info['ratio'])} from {info['rows']} accepted rows; "
         + (
             f"fused_batch's covariance taken with the rows' variances times {ax(info['applied'])}"

@@ -166,18 +166,19 @@ def smooth(
             info["marginal_outlier_rows"] = int((~inlier).sum())
 
         def marginal_covariances(meas: Measurements, cache: dict | None) -> np.ndarray:
-            marg_graph = graph
-            if inliers_only and meas.cv_frame.size:
+            """Marginals of ``meas`` at the answer: the solved graph itself where it serves
+            (all rows, under the kernel), else a graph of ``meas`` built for them."""
+            if meas is mm and not (inliers_only and mm.cv_frame.size):
+                marg_graph = graph
+            else:
                 marg_graph, _ = build_graph(
                     meas,
                     cfg,
                     init,
-                    crossview_kernel="none",
-                    crossview_keep=inlier,
+                    crossview_kernel="none" if inliers_only else stages[-1],
+                    crossview_keep=inlier if inliers_only else None,
                     noise_cache=cache,
                 )
-            elif meas is not mm:
-                marg_graph, _ = build_graph(meas, cfg, init, crossview_kernel=stages[-1])
             try:
                 marg = gtsam.Marginals(marg_graph, result)
                 return np.stack([marg.marginalCovariance(X(i)) for i in range(m.n_frames)])
@@ -186,7 +187,7 @@ def smooth(
 
         cov = marginal_covariances(mm, noise_cache)
         adapt = cfg.crossview.adapt
-        if adapt.enabled and use_crossview and mm.cv_frame.size:
+        if adapt.enabled and mm.cv_frame.size:  # no rows without use_crossview
             # The reported covariance at the drive's own cross-view noise level
             # (fusion.adapt); the answer stays the fitted model's.
             n_rows = int(inlier.sum())

@@ -11,8 +11,8 @@ import numpy as np
 from sequences.errors import InputError
 from sequences.frames import cov_world_to_body, lateral_longitudinal, wrap_angle
 
-from ..config import SCORE_RATIO_CLIP, AxisPower, AxisScale, AxisScorePower, FusionConfig
-from ..inputs import crossview_graph_cov
+from ..config import AxisPower, AxisScale, AxisScorePower, FusionConfig
+from ..inputs import crossview_graph_cov, relative_score
 from ..metrics import (
     CHI2_1DOF_MEDIAN,
     CHI2_3DOF_999,
@@ -99,6 +99,14 @@ def _fit_power(
     return best, nll
 
 
+def _body_errors(m) -> np.ndarray:
+    """``(K, 3)``: each cross-view row's error in the true vehicle frame (longitudinal,
+    lateral, yaw)."""
+    t = m.truth[m.cv_frame]
+    lat, lon = lateral_longitudinal(m.cv_pose[:, :2], t)
+    return np.column_stack([lon, lat, wrap_angle(m.cv_pose[:, 2] - t[:, 2])])
+
+
 def fit_crossview(
     drives: list[Drive],
     base: FusionConfig,
@@ -136,10 +144,9 @@ def fit_crossview(
                 f"drive's {dt0:.4g} s: correlation times need one frame grid",
             )
         t = m.truth[m.cv_frame]
-        lat, lon = lateral_longitudinal(m.cv_pose[:, :2], t)
-        dyaw = wrap_angle(m.cv_pose[:, 2] - t[:, 2])
-        e_body.append(np.column_stack([lon, lat, dyaw]))
-        e_world.append(np.column_stack([m.cv_pose[:, :2] - t[:, :2], dyaw]))
+        e = _body_errors(m)
+        e_body.append(e)
+        e_world.append(np.column_stack([m.cv_pose[:, :2] - t[:, :2], e[:, 2]]))
         raw = m.cv_cov - np.diag(floor)  # as loaded: the claim (scale 1) plus the floor
         raw_world.append(raw)
         raw_body.append(cov_world_to_body(raw, t[:, 2]))
@@ -165,7 +172,7 @@ def fit_crossview(
             "the cross-view rows' median score is 0: a variance cannot follow the score "
             "(fit without it: --no-score-power)",
         )
-    rel_score = np.clip(score_row / score_ref, 1.0 / SCORE_RATIO_CLIP, SCORE_RATIO_CLIP)
+    rel_score = relative_score(score_row, score_ref)
 
     def claim(p: np.ndarray, q: np.ndarray) -> np.ndarray:
         """``(N, 3)``: the part of each row's variance the claim and score give."""
@@ -444,10 +451,9 @@ def fit_adapt_reference(sources, cfg: FusionConfig) -> tuple[dict, dict]:
         if f is not None:
             factors.append(f)
             row["residual_factors"] = per_axis_dict([round_sig(x) for x in f])
-            t = m.truth[m.cv_frame]
-            lat, lon = lateral_longitudinal(m.cv_pose[:, :2], t)
-            e2 = np.column_stack([lon, lat, wrap_angle(m.cv_pose[:, 2] - t[:, 2])]) ** 2
-            R = np.diagonal(cov_world_to_body(m.cv_cov, t[:, 2]), axis1=1, axis2=2)
+            yaw_true = m.truth[m.cv_frame, 2]
+            e2 = _body_errors(m) ** 2
+            R = np.diagonal(cov_world_to_body(m.cv_cov, yaw_true), axis1=1, axis2=2)
             row["truth_factors"] = per_axis_dict(
                 [round_sig(x) for x in np.median(e2 / R, axis=0) / CHI2_1DOF_MEDIAN]
             )

@@ -54,9 +54,8 @@ def fit_noise(
     ``adapt``: also measure the fit drives' residual variance factors under the fitted
     preset and enable ``crossview.adapt`` with their median as its reference
     (:func:`fusion.noise_fit.crossview.fit_adapt_reference`; not with
-    ``crossview_offset``). ``error_model``: how the
-    preset uses
-    the fitted correlation times (``crossview.error_model``; default the base's).
+    ``crossview_offset``). ``error_model``: how the preset uses the fitted correlation
+    times (``crossview.error_model``; default the base's).
     """
     sources = [d if isinstance(d, DriveSource) else DriveSource(Path(d)) for d in drives]
     if not sources:

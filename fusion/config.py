@@ -385,6 +385,13 @@ class Isam2Config(StrictModel):
     #: 0027, kitti_vo, one loaded run: p50 0.9 -> 0.17 ms, p99 5.5 -> 4.0 ms thread CPU;
     #: answers within 1 cm of the full check; fusion/bench_graph.py bench_isam2_variants).
     partial_relinearization_check: bool = True
+    #: How iSAM2 eliminates. gtsam's Cholesky calls a clique indeterminate when the last
+    #: two diagonal entries of its factor are 2^12 or more apart, which a young track
+    #: reaches though its Hessian is positive definite: its heading known to pi (the first
+    #: frame's weak prior) beside odometry that knows the turn between frames to 1e-4 rad
+    #: (visual odometry). QR has no such test and is 1.3-2.8x slower per update. ``auto``:
+    #: QR until the newest frame's heading sigma is within 5 deg, Cholesky from then on.
+    factorization: Literal["auto", "qr", "cholesky"] = "auto"
     fixed_lag_s: float | None = Field(None, gt=0.0)  # None: full iSAM2
     #: Online outputs besides the filtered estimate (lag 0): each frame's estimate this many
     #: seconds after its time (``fused_isam2_lag<S>s`` in reports).

@@ -72,6 +72,13 @@ HELD_PRIOR_SIGMA_M = 30.0
 RELEASE_AFTER_FIXES = 3
 
 
+#: ``isam2.factorization: auto``: the heading sigma (deg) of the newest frame from which on
+#: iSAM2 eliminates by Cholesky (QR before). gtsam's Cholesky refuses a clique whose last
+#: two diagonal entries are 2^12 apart, which a heading known to this much beside the
+#: odometry's yaw sigma per frame reaches only below 2e-5 rad (visual odometry: 2.5e-4).
+CHOLESKY_FROM_HEADING_SIGMA_DEG = 5.0
+
+
 #: Frames kept before a fixed lag's window, and GPS epochs kept (the gate reads the last 3).
 FORGET_MARGIN_FRAMES = 2
 KEEP_GPS_EPOCHS = 3
@@ -137,6 +144,9 @@ class Tracker:
         params.setRelinearizeThreshold(cfg.isam2.relinearize_threshold)
         params.relinearizeSkip = cfg.isam2.relinearize_skip
         params.enablePartialRelinearizationCheck = cfg.isam2.partial_relinearization_check
+        fact = cfg.isam2.factorization
+        params.setFactorization("CHOLESKY" if fact == "cholesky" else "QR")
+        self._qr_until_heading = fact == "auto"  # see CHOLESKY_FROM_HEADING_SIGMA_DEG
         self.fixed_lag_s = fixed_lag_s if fixed_lag_s is not None else cfg.isam2.fixed_lag_s
         if self.fixed_lag_s:
             # Marginalized and replaced factors leave empty slots in iSAM2's factor list,
@@ -830,7 +840,23 @@ class Tracker:
             self._settle_scale(n - 1)
             if self.fixed_lag_s:
                 self._forget_before_window()
+            if self._qr_until_heading:
+                self._cholesky_once_heading_known()
         return ms
+
+    @property
+    def factorization(self) -> str:
+        """How the next update eliminates: ``"qr"`` or ``"cholesky"``."""
+        return str(self._solver().params().getFactorization()).lower()
+
+    def _cholesky_once_heading_known(self) -> None:
+        """``isam2.factorization: auto``: switch iSAM2's elimination from QR to Cholesky
+        (gtsam reads it at every update) once the newest frame's heading is known to
+        CHOLESKY_FROM_HEADING_SIGMA_DEG; latched."""
+        _, P = self.estimate(self.n_frames - 1, covariance=True)
+        if np.degrees(np.sqrt(max(P[2, 2], 0.0))) <= CHOLESKY_FROM_HEADING_SIGMA_DEG:
+            self._solver().params().setFactorization("CHOLESKY")
+            self._qr_until_heading = False
 
     def _forget_before_window(self) -> None:
         """Under a fixed lag, forget the frames the window has left (their times, motions and

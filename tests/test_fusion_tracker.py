@@ -6,6 +6,7 @@ from __future__ import annotations
 from dataclasses import replace
 
 import numpy as np
+import pytest
 
 from fusion.config import FusionConfig
 from fusion.feed import MeasurementFeed
@@ -14,6 +15,7 @@ from fusion.replay import replay
 from fusion.smoother import smooth
 from fusion.synthetic import synthetic_measurements
 from fusion.tracker import Tracker
+from sequences.errors import SatfuseError
 from sequences.frames import wrap_angle
 
 
@@ -295,3 +297,38 @@ def test_fixed_lag_forgets_frames_outside_the_window_and_answers_the_same(monkey
     # 3 s at 10 Hz: the window's 31 frames, 2 before it, the frames of the due lag outputs.
     frames, motions, epochs = np.array(kept[100:]).T
     assert frames.max() <= 31 + 2 + 1 and motions.max() <= frames.max() and epochs.max() <= 3
+
+
+def test_young_track_with_precise_odometry_is_solvable():
+    """One fix on frame 0 (heading known to pi) and visual-odometry-like motion that knows
+    the turn to 1e-4 rad: the Hessian is positive definite, but gtsam's Cholesky calls the
+    clique indeterminate (its last two diagonal entries 2^12 apart); QR solves it, and
+    ``auto`` eliminates by QR until the heading is known, then by Cholesky."""
+    motion = np.array([0.67, 0.0, 0.003])
+    cov = np.diag([0.02**2, 0.01**2, 2.5e-4**2])
+
+    def run(factorization: str, frames: int = 2, fixes_every: int = 10) -> Tracker:
+        tr = Tracker(_cfg(factorization=factorization))
+        tr.add_frame(100.0, initial=np.array([1.2, 0.3, 0.0]))
+        tr.add_gps(100.0, np.array([1.2, 0.3]), 2.0)
+        tr.update()
+        for i in range(1, frames):
+            tr.add_frame(100.0 + 0.1 * i, motion, cov)
+            if i % fixes_every == 0:  # GPS along the truth (the guess's heading, 0)
+                tr.add_gps(100.0 + 0.1 * i, np.array([1.2 + 0.67 * i, 0.3]), 2.0)
+            tr.update()
+        return tr
+
+    for factorization in ("qr", "auto"):
+        tr = run(factorization)
+        pose, P = tr.estimate(1, covariance=True)
+        assert np.allclose(pose, [1.87, 0.3, 0.003], atol=1e-6)
+        assert np.all(np.linalg.eigvalsh(P) > 0)
+        assert tr.factorization == "qr"
+    with pytest.raises(SatfuseError, match="cannot solve the graph at frame 1"):
+        run("cholesky")
+    # Once GPS along the track has fixed the heading, auto goes on by Cholesky, to the
+    # same answers as QR throughout.
+    auto, qr = run("auto", frames=300), run("qr", frames=300)
+    assert auto.factorization == "cholesky" and qr.factorization == "qr"
+    assert np.abs(auto.trajectory() - qr.trajectory()).max() < 1e-6

@@ -66,6 +66,37 @@ def test_corrupt_drive_writes_nothing(tmp_path, capsys):
     assert not (tmp_path / "out" / "gps.csv").exists()
 
 
+def test_error_line_stands_apart_from_an_open_progress_bar(capsys, monkeypatch):
+    """A command that fails while its progress bar is open (compare's "methods" bar when
+    iSAM2 refuses a graph) prints its error on a line of its own, not glued to the bar."""
+    import argparse
+
+    from tqdm import tqdm
+
+    from fusion import cli
+    from sequences.errors import SatfuseError
+
+    def fails(args):
+        bar = tqdm(total=7, desc="methods")
+        bar.update(4)
+        raise SatfuseError("iSAM2 cannot solve the graph at frame 1")
+
+    monkeypatch.setattr(
+        cli, "build_parser", lambda: _Parser(argparse.Namespace(command="compare", func=fails))
+    )
+    assert cli.main([]) == 2
+    lines = capsys.readouterr().err.replace("\r", "\n").splitlines()
+    assert "satfuse compare: error: iSAM2 cannot solve the graph at frame 1" in lines
+
+
+class _Parser:
+    def __init__(self, ns):
+        self.ns = ns
+
+    def parse_args(self, argv):
+        return self.ns
+
+
 def test_console_script_prints_no_traceback(tmp_path):
     proc = subprocess.run(
         [sys.executable, "-m", "fusion.cli", "inspect", str(tmp_path)],

@@ -42,16 +42,24 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _say(line: str) -> None:
+    """One line on stderr, on a line of its own: a progress bar left open by the failed
+    command is cleared first and drawn again below it (tqdm's ``write``)."""
+    from tqdm import tqdm
+
+    tqdm.write(line, file=sys.stderr)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
     except SatfuseError as exc:
-        print(f"satfuse {args.command}: error: {exc}", file=sys.stderr)
+        _say(f"satfuse {args.command}: error: {exc}")
         return 2
     except KeyboardInterrupt:
-        print(f"satfuse {args.command}: interrupted", file=sys.stderr)
+        _say(f"satfuse {args.command}: interrupted")
         return 130
     except BrokenPipeError:
         # The reader went away (``satfuse ... | head``): no traceback, and none at exit when

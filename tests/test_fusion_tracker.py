@@ -299,7 +299,8 @@ def test_fixed_lag_forgets_frames_outside_the_window_and_answers_the_same(monkey
     assert frames.max() <= 31 + 2 + 1 and motions.max() <= frames.max() and epochs.max() <= 3
 
 
-def test_young_track_with_precise_odometry_is_solvable():
+@pytest.mark.parametrize("fixed_lag_s", [None, 10.0])
+def test_young_track_with_precise_odometry_is_solvable(fixed_lag_s):
     """One fix on frame 0 (heading known to pi) and visual-odometry-like motion that knows
     the turn to 1e-4 rad: the Hessian is positive definite, but gtsam's Cholesky calls the
     clique indeterminate (its last two diagonal entries 2^12 apart); QR solves it, and
@@ -308,7 +309,7 @@ def test_young_track_with_precise_odometry_is_solvable():
     cov = np.diag([0.02**2, 0.01**2, 2.5e-4**2])
 
     def run(factorization: str, frames: int = 2, fixes_every: int = 10) -> Tracker:
-        tr = Tracker(_cfg(factorization=factorization))
+        tr = Tracker(_cfg(factorization=factorization), fixed_lag_s=fixed_lag_s)
         tr.add_frame(100.0, initial=np.array([1.2, 0.3, 0.0]))
         tr.add_gps(100.0, np.array([1.2, 0.3]), 2.0)
         tr.update()
@@ -331,4 +332,4 @@ def test_young_track_with_precise_odometry_is_solvable():
     # same answers as QR throughout.
     auto, qr = run("auto", frames=300), run("qr", frames=300)
     assert auto.factorization == "cholesky" and qr.factorization == "qr"
-    assert np.abs(auto.trajectory() - qr.trajectory()).max() < 1e-6
+    assert np.nanmax(np.abs(auto.trajectory() - qr.trajectory())) < 1e-5

@@ -35,4 +35,5 @@ isam2:
   relinearize_threshold: 0.05
   relinearize_skip: 1
   partial_relinearization_check: true  # look for relinearization only where an update touches
+  factorization: auto  # QR until the heading is known to 5 deg, then Cholesky (docs/fusion.md)
   crossview_latency_frames: 0

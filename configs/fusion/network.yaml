@@ -1,6 +1,6 @@
 # Fusion preset 'network': its sensor noise models fitted by `satfuse fit-noise` on 7 drive(s) with ground truth; every other setting from the preset 'default'.
 # Made by: satfuse fit-noise --drive data/ds10k/raw_data/2026_05_04/2026_05_04_drive_0003_sync data/ds10k/raw_data/2026_05_05/2026_05_05_drive_0003_sync data/ds10k/raw_data/2026_05_06/2026_05_06_drive_0003_sync data/ds10k/raw_data/2026_05_07/2026_05_07_drive_0003_sync data/ds10k/raw_data/2026_05_08/2026_05_08_drive_0003_sync data/ds10k/raw_data/2026_05_09/2026_05_09_drive_0003_sync data/ds10k/raw_data/2026_05_10/2026_05_10_drive_0003_sync --sidecars data/ds10k/side/2026_05_04_drive_0003_sync data/ds10k/side/2026_05_05_drive_0003_sync data/ds10k/side/2026_05_06_drive_0003_sync data/ds10k/side/2026_05_07_drive_0003_sync data/ds10k/side/2026_05_08_drive_0003_sync data/ds10k/side/2026_05_09_drive_0003_sync data/ds10k/side/2026_05_10_drive_0003_sync --crossview data/ds10k/side/2026_05_04_drive_0003_sync/crossview_offline.csv data/ds10k/side/2026_05_05_drive_0003_sync/crossview_offline.csv data/ds10k/side/2026_05_06_drive_0003_sync/crossview_offline.csv data/ds10k/side/2026_05_07_drive_0003_sync/crossview_offline.csv data/ds10k/side/2026_05_08_drive_0003_sync/crossview_offline.csv data/ds10k/side/2026_05_09_drive_0003_sync/crossview_offline.csv data/ds10k/side/2026_05_10_drive_0003_sync/crossview_offline.csv --base default --name network --checkpoint checkpoints/cpu-small.pt --error-model ar1_chain --out configs/fusion/network.yaml
-# On 2026-12-24T02:28:27Z, satfuse 0.7.0.
+# On 2026-12-24T03:58:46Z, satfuse 0.7.1.
 # Do not edit by hand: re-run the command (provenance.figures holds the measurements behind each number).
 name: network
 crossview:
@@ -75,6 +75,7 @@ isam2:
   relinearize_threshold: 0.05
   relinearize_skip: 1
   partial_relinearization_check: true
+  factorization: auto
   fixed_lag_s: null
   output_lags_s: [2.0, 5.0]
   crossview_latency_frames: 0
@@ -103,8 +104,8 @@ provenance:
     data/ds10k/side/2026_05_08_drive_0003_sync/crossview_offline.csv data/ds10k/side/2026_05_09_drive_0003_sync/crossview_offline.csv
     data/ds10k/side/2026_05_10_drive_0003_sync/crossview_offline.csv --base default --name network --checkpoint
     checkpoints/cpu-small.pt --error-model ar1_chain --out configs/fusion/network.yaml
-  date_utc: '2026-12-24T02:28:27Z'
-  satfuse_version: 0.7.0
+  date_utc: '2026-12-24T03:58:46Z'
+  satfuse_version: 0.7.1
   base: default
   checkpoint: checkpoints/cpu-small.pt
   checkpoint_sha256: fdb31e325169e85da9584ae1cd18e507e29ebd887b19ac74f04e954af2ff03e7

@@ -69,55 +69,54 @@ def compare_methods(
     extra: dict = {}
     from tqdm import tqdm
 
-    bar = tqdm(total=len(want), desc="methods", unit="method", disable=not progress)
-    if "gps" in want and have_gps:
-        poses["gps"], cov["gps"] = gps_only(m)
-        bar.update()
-    if "crossview" in want and mo.cv_frame.size:
-        poses["crossview"], cov["crossview"] = crossview_only(mo)
-        bar.update()
-    if "gps_odometry" in want and have_gps:
-        r = smooth(m, cfg, use_crossview=False)
-        poses["gps_odometry"], cov["gps_odometry"] = r.poses, r.cov_world()
-        bar.update()
-    if "fused_batch" in want:
-        r = smooth(mo, cfg)
-        poses["fused_batch"], cov["fused_batch"] = r.poses, r.cov_world()
-        batch_s = r.optimize_s
-        if "odometry_scale" in r.info:
-            extra["batch_odometry_scale"] = r.info["odometry_scale"]
-        if "crossview_adapt" in r.info:
-            extra["batch_crossview_adapt"] = r.info["crossview_adapt"]
-        extra["batch_marginals_s"] = r.marginals_s
-        extra["batch_iterations"] = r.iterations
-        bar.update()
-    if "fused_isam2" in want:
-        tr = replay(m, cfg)
-        poses["fused_isam2"], cov["fused_isam2"] = tr.filter_poses, tr.filter_cov
-        for lag in sorted(tr.lag_poses):
-            name = lag_method_name(lag)
-            poses[name], cov[name] = tr.lag_poses[lag], tr.lag_cov[lag]
-        poses["fused_isam2_final"], cov["fused_isam2_final"] = tr.final_poses, tr.final_cov
-        extra["isam2_readout_ms"] = tr.readout_ms
-        extra["isam2_drops"] = tr.drops
-        if tr.odometry_scale:
-            extra["isam2_odometry_scale"] = tr.odometry_scale[-1][1]
-        steps = tr.step_ms
-        bar.update()
-    if ("ekf" in want or "ekf_rts" in want) and (have_gps or have_cv):
-        e = run_ekf(m, cfg)
-        if "ekf" in want:
-            poses["ekf"], cov["ekf"] = e.filter_poses, e.filter_cov
-        if "ekf_rts" in want:
-            # The RTS pass smooths a forward pass over the offline rows where they differ.
-            eo = e if mo is m else run_ekf(mo, cfg)
-            poses["ekf_rts"], cov["ekf_rts"] = eo.smooth_poses, eo.smooth_cov
-        ekf_ms = e.per_frame_ms
-        extra["ekf_rejected_crossview"] = e.rejected_crossview
-        bar.update(2)
-    if mo is not m:
-        extra["offline_crossview_rows"] = int(mo.cv_frame.size)
-    bar.close()
+    with tqdm(total=len(want), desc="methods", unit="method", disable=not progress) as bar:
+        if "gps" in want and have_gps:
+            poses["gps"], cov["gps"] = gps_only(m)
+            bar.update()
+        if "crossview" in want and mo.cv_frame.size:
+            poses["crossview"], cov["crossview"] = crossview_only(mo)
+            bar.update()
+        if "gps_odometry" in want and have_gps:
+            r = smooth(m, cfg, use_crossview=False)
+            poses["gps_odometry"], cov["gps_odometry"] = r.poses, r.cov_world()
+            bar.update()
+        if "fused_batch" in want:
+            r = smooth(mo, cfg)
+            poses["fused_batch"], cov["fused_batch"] = r.poses, r.cov_world()
+            batch_s = r.optimize_s
+            if "odometry_scale" in r.info:
+                extra["batch_odometry_scale"] = r.info["odometry_scale"]
+            if "crossview_adapt" in r.info:
+                extra["batch_crossview_adapt"] = r.info["crossview_adapt"]
+            extra["batch_marginals_s"] = r.marginals_s
+            extra["batch_iterations"] = r.iterations
+            bar.update()
+        if "fused_isam2" in want:
+            tr = replay(m, cfg)
+            poses["fused_isam2"], cov["fused_isam2"] = tr.filter_poses, tr.filter_cov
+            for lag in sorted(tr.lag_poses):
+                name = lag_method_name(lag)
+                poses[name], cov[name] = tr.lag_poses[lag], tr.lag_cov[lag]
+            poses["fused_isam2_final"], cov["fused_isam2_final"] = tr.final_poses, tr.final_cov
+            extra["isam2_readout_ms"] = tr.readout_ms
+            extra["isam2_drops"] = tr.drops
+            if tr.odometry_scale:
+                extra["isam2_odometry_scale"] = tr.odometry_scale[-1][1]
+            steps = tr.step_ms
+            bar.update()
+        if ("ekf" in want or "ekf_rts" in want) and (have_gps or have_cv):
+            e = run_ekf(m, cfg)
+            if "ekf" in want:
+                poses["ekf"], cov["ekf"] = e.filter_poses, e.filter_cov
+            if "ekf_rts" in want:
+                # The RTS pass smooths a forward pass over the offline rows where they differ.
+                eo = e if mo is m else run_ekf(mo, cfg)
+                poses["ekf_rts"], cov["ekf_rts"] = eo.smooth_poses, eo.smooth_cov
+            ekf_ms = e.per_frame_ms
+            extra["ekf_rejected_crossview"] = e.rejected_crossview
+            bar.update(2)
+        if mo is not m:
+            extra["offline_crossview_rows"] = int(mo.cv_frame.size)
     if lag_check_every is not None:
         from .lag_check import batch_so_far
 

@@ -329,39 +329,40 @@ def localize(
     t_out, poses, covs, scores = [], [], [], []
     declined: list[tuple[int, str]] = []
     t0 = time.perf_counter()
-    bar = tqdm(total=n, desc="localize", unit="frame", disable=not progress)
-    batch: list[tuple[int, FrameInput]] = []
+    with tqdm(total=n, desc="localize", unit="frame", disable=not progress) as bar:
+        batch: list[tuple[int, FrameInput]] = []
 
-    def flush():
-        if not batch:
-            return
-        for (i, _), r in zip(batch, fe.run([f for _, f in batch], datum), strict=True):
-            if isinstance(r, str):
-                declined.append((i, r))
-            else:
-                t_out.append(drive.t_s[i])
-                poses.append(r[0])
-                covs.append(r[1])
-                scores.append(r[2])
-        bar.update(len(batch))
-        batch.clear()
+        def flush():
+            if not batch:
+                return
+            for (i, _), r in zip(batch, fe.run([f for _, f in batch], datum), strict=True):
+                if isinstance(r, str):
+                    declined.append((i, r))
+                else:
+                    t_out.append(drive.t_s[i])
+                    poses.append(r[0])
+                    covs.append(r[1])
+                    scores.append(r[2])
+            bar.update(len(batch))
+            batch.clear()
 
-    for i in range(n):
-        sig_deg = float(np.degrees(yaw_sigma[i]))
-        if sig_deg > max_prior_yaw_sigma_deg:
-            declined.append((i, f"prior heading not yet established ({sig_deg:.1f} deg 1-sigma)"))
-            bar.update(1)
-            continue
-        prep = fe.prepare(i, priors[i], datum)
-        if isinstance(prep, str):
-            declined.append((i, prep))
-            bar.update(1)
-            continue
-        batch.append((i, prep))
-        if len(batch) >= batch_size:
-            flush()
-    flush()
-    bar.close()
+        for i in range(n):
+            sig_deg = float(np.degrees(yaw_sigma[i]))
+            if sig_deg > max_prior_yaw_sigma_deg:
+                declined.append(
+                    (i, f"prior heading not yet established ({sig_deg:.1f} deg 1-sigma)")
+                )
+                bar.update(1)
+                continue
+            prep = fe.prepare(i, priors[i], datum)
+            if isinstance(prep, str):
+                declined.append((i, prep))
+                bar.update(1)
+                continue
+            batch.append((i, prep))
+            if len(batch) >= batch_size:
+                flush()
+        flush()
     seconds = time.perf_counter() - t0
     rows = crossview_rows_from_enu(
         np.asarray(t_out),

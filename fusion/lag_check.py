@@ -61,22 +61,21 @@ def batch_so_far(
     cov = {lag: np.full((frames.size, 3, 3), np.nan) for lag in lags}
     from tqdm import tqdm
 
-    bar = tqdm(
+    with tqdm(
         total=frames.size * len(lags), desc="batch so far", unit="solve", disable=not progress
-    )
-    for lag in lags:
-        for k, i in enumerate(frames):
-            try:
-                r = smooth(m.up_to(float(m.t_s[i]) + lag), cfg)
-            except SatfuseError:
-                # At the start of a drive the data so far may not fix the pose (the heading
-                # before any cross-view row, within a GPS fix or two): nothing to compare.
+    ) as bar:
+        for lag in lags:
+            for k, i in enumerate(frames):
+                try:
+                    r = smooth(m.up_to(float(m.t_s[i]) + lag), cfg)
+                except SatfuseError:
+                    # At the start of a drive the data so far may not fix the pose (the heading
+                    # before any cross-view row, within a GPS fix or two): nothing to compare.
+                    bar.update()
+                    continue
+                poses[lag][k] = r.poses[i]
+                cov[lag][k] = r.cov_world()[i]
                 bar.update()
-                continue
-            poses[lag][k] = r.poses[i]
-            cov[lag][k] = r.cov_world()[i]
-            bar.update()
-    bar.close()
     return BatchSoFar(frames, poses, cov)
 
 

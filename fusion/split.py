@@ -147,14 +147,13 @@ def compare_split(
         json.dump({**record, "drives": [d.name for d in drives]}, f, indent=2)
         f.write("\n")
     warnings: list[str] = []
-    bar = tqdm(drives, desc=f"compare {split}", unit="drive", disable=not progress)
-    for d in bar:
-        if (out / d.name / DONE_FILE).is_file():
-            continue
-        inputs = DriveInputs(d.drive, config=config, sidecars=d.sidecars)
-        w = compare_drive(inputs, out / d.name, log=lambda _line: None, progress=False)
-        warnings.extend(x for x in w if x not in warnings)
-    bar.close()
+    with tqdm(drives, desc=f"compare {split}", unit="drive", disable=not progress) as bar:
+        for d in bar:
+            if (out / d.name / DONE_FILE).is_file():
+                continue
+            inputs = DriveInputs(d.drive, config=config, sidecars=d.sidecars)
+            w = compare_drive(inputs, out / d.name, log=lambda _line: None, progress=False)
+            warnings.extend(x for x in w if x not in warnings)
     pooled, nees = pool_folders([out / d.name for d in drives], resamples=resamples, seed=seed)
     pooled = {**record, **pooled}
     write_metrics(out / POOLED_JSON, pooled)

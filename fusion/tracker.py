@@ -662,12 +662,10 @@ class Tracker:
         if self._heading_ok or not gate.enabled:
             self._heading_ok = True
             return True
-        k = self._n_solved - 1
-        if k >= 0:
-            _, P = self.estimate(k, covariance=True)
-            if np.degrees(np.sqrt(max(P[2, 2], 0.0))) <= gate.heading_sigma_deg:
-                self._heading_ok = True
-                return True
+        sigma = self._solved_heading_sigma_deg()
+        if sigma is not None and sigma <= gate.heading_sigma_deg:
+            self._heading_ok = True
+            return True
         if not self._any_gps():
             prev = list(self._heading_rows)
             self._heading_rows.append((i, pose_w.copy(), float(cov[2, 2])))
@@ -853,10 +851,17 @@ class Tracker:
         """``isam2.factorization: auto``: switch iSAM2's elimination from QR to Cholesky
         (gtsam reads it at every update) once the newest frame's heading is known to
         CHOLESKY_FROM_HEADING_SIGMA_DEG; latched."""
-        _, P = self.estimate(self.n_frames - 1, covariance=True)
-        if np.degrees(np.sqrt(max(P[2, 2], 0.0))) <= CHOLESKY_FROM_HEADING_SIGMA_DEG:
+        if self._solved_heading_sigma_deg() <= CHOLESKY_FROM_HEADING_SIGMA_DEG:
             self._solver().params().setFactorization("CHOLESKY")
             self._qr_until_heading = False
+
+    def _solved_heading_sigma_deg(self) -> float | None:
+        """The heading sigma (deg) of the newest frame handed to iSAM2; None before any."""
+        k = self._n_solved - 1
+        if k < 0:
+            return None
+        _, P = self.estimate(k, covariance=True)
+        return float(np.degrees(np.sqrt(max(P[2, 2], 0.0))))
 
     def _forget_before_window(self) -> None:
         """Under a fixed lag, forget the frames the window has left (their times, motions and

@@ -426,6 +426,7 @@ def fit_adapt_reference(sources, cfg: FusionConfig) -> tuple[dict, dict]:
     update disabled where no drive has that many. The figures set beside each drive's
     factors the same statistic of its errors against the truth, ``median(e^2 / R)`` over
     the chi-square median: what the residuals stand for."""
+    from ..adapt import MIN_REDUNDANCY
     from ..inputs import load_measurements
     from ..smoother import smooth
 
@@ -461,8 +462,9 @@ def fit_adapt_reference(sources, cfg: FusionConfig) -> tuple[dict, dict]:
     rule = (
         "per axis, the median over the fit drives (those with at least min_rows accepted "
         "rows) of each drive's residual variance factor: median(r^2 / max(R - P, "
-        "0.05 R)) / 0.454936 over the rows the batch accepts, r the row's residual about the "
-        "batch answer, R its covariance, P the pose's marginal, under the preset as fitted"
+        f"{MIN_REDUNDANCY:g} R)) / {CHI2_1DOF_MEDIAN:g} over the rows the batch accepts, r "
+        "the row's residual about the batch answer, R its covariance, P the pose's marginal, "
+        "under the preset as fitted"
     )
     if not factors:
         return {"adapt": {"enabled": False}}, {"rule": rule, "per_drive": per_drive, "value": None}
